@@ -1,0 +1,20 @@
+"""The ``cowin`` command line (typer). Commands import heavy modules inside their bodies.
+
+Each command lives in its own module and only parses, loads and calls a library function.
+"""
+
+import typer
+
+from cowin.cli import evaluate_cmd, generate_cmd, inspect_cmd, model_info_cmd
+
+app = typer.Typer(
+    name="cowin",
+    help="Co-Win: joint vehicle detection and instance segmentation in LiDAR BEV.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+app.command("inspect")(inspect_cmd.inspect)
+app.command("generate")(generate_cmd.generate)
+app.command("model-info")(model_info_cmd.model_info)
+app.add_typer(evaluate_cmd.app, name="evaluate")

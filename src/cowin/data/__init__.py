@@ -1,0 +1,1 @@
+"""Dataset loaders and writers; every loader returns `cowin.data.frame.Frame`."""

@@ -1,0 +1,46 @@
+"""Geometry shared by data, losses and evaluation: ROI, BEV grid, boxes, rasters, IoU, rectangles."""
+
+from cowin.geometry.boxes import (
+    bev_corners,
+    box_corners_3d,
+    points_in_box,
+    points_in_boxes,
+    rotate_boxes_z,
+)
+from cowin.geometry.grid import BevGrid, Roi
+from cowin.geometry.iou import bev_intersection, bev_iou, iou_3d
+from cowin.geometry.raster import (
+    instance_id_map,
+    points_in_polygon,
+    rasterize_polygon,
+    rasterize_polygons,
+)
+from cowin.geometry.rect import (
+    convex_hull,
+    mask_cell_corners,
+    mask_min_area_rect,
+    min_area_rect,
+    polygon_area,
+)
+
+__all__ = [
+    "BevGrid",
+    "Roi",
+    "bev_corners",
+    "bev_intersection",
+    "bev_iou",
+    "box_corners_3d",
+    "convex_hull",
+    "instance_id_map",
+    "iou_3d",
+    "mask_cell_corners",
+    "mask_min_area_rect",
+    "min_area_rect",
+    "points_in_box",
+    "points_in_boxes",
+    "points_in_polygon",
+    "polygon_area",
+    "rasterize_polygon",
+    "rasterize_polygons",
+    "rotate_boxes_z",
+]

@@ -1,0 +1,30 @@
+"""Shared fixtures: the genuine samples (skipped when absent) and seeded random generators."""
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+
+def _real_data_root() -> Path | None:
+    env = os.environ.get("COWIN_REAL_DATA")
+    candidates = [Path(env)] if env else []
+    candidates.append(REPO_ROOT.parent / "shared" / "data" / "real")
+    return next((path for path in candidates if path.is_dir()), None)
+
+
+@pytest.fixture
+def real_data() -> Path:
+    """``shared/data/real`` (or ``$COWIN_REAL_DATA``); the test is skipped when it is absent."""
+    root = _real_data_root()
+    if root is None:
+        pytest.skip("genuine samples not found: set COWIN_REAL_DATA or place ../shared/data/real")
+    return root
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    return np.random.default_rng(0)
