@@ -1,5 +1,10 @@
-"""Placeholder while the command is being built (replaced in this session)."""
+"""``cowin evaluate {kitti,masks,waymo}``: score predictions with the paper's metrics."""
 
 import typer
 
+from cowin.cli import eval_kitti_cmd, eval_masks_cmd, eval_waymo_cmd
+
 app = typer.Typer(help="Score predictions with the paper's metrics.", no_args_is_help=True)
+app.command("kitti")(eval_kitti_cmd.evaluate_kitti)
+app.command("masks")(eval_masks_cmd.evaluate_masks)
+app.command("waymo")(eval_waymo_cmd.evaluate_waymo)
