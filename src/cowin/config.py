@@ -1,4 +1,4 @@
-"""Typed configs: frozen dataclasses built from YAML overrides, rejecting unknown keys and bad types.
+"""Typed configs: frozen dataclasses built from YAML overrides; unknown keys and bad types raise.
 
 Each stage defines its own ``@dataclass(frozen=True, kw_only=True)`` config next to the module it
 configures; this module only knows how to build any such dataclass from plain data
@@ -55,7 +55,10 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
             return tuple(_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
         if len(args) != len(value):
             raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}")
-        return tuple(_convert(v, a, f"{where}[{i}]") for i, (v, a) in enumerate(zip(args, value)))
+        return tuple(
+            _convert(v, a, f"{where}[{i}]")
+            for i, (a, v) in enumerate(zip(args, value, strict=False))
+        )
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")

@@ -23,9 +23,16 @@ class PointBatch:
         """Pack per-sample clouds; an empty sample (no point at all) is allowed."""
         device = clouds[0].device if clouds else torch.device("cpu")
         points = torch.cat(clouds) if clouds else torch.zeros((0, 4), device=device)
-        index = torch.cat(
-            [torch.full((len(c),), b, dtype=torch.int64, device=device) for b, c in enumerate(clouds)]
-        ) if clouds else torch.zeros((0,), dtype=torch.int64, device=device)
+        index = (
+            torch.cat(
+                [
+                    torch.full((len(c),), b, dtype=torch.int64, device=device)
+                    for b, c in enumerate(clouds)
+                ]
+            )
+            if clouds
+            else torch.zeros((0,), dtype=torch.int64, device=device)
+        )
         return cls(points=points.float(), batch_index=index, batch_size=len(clouds))
 
     def to(self, device: torch.device | str) -> "PointBatch":

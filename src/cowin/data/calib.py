@@ -88,7 +88,8 @@ class KittiCalib:
             rows, cols = _SHAPES[key]
             if numbers.size != rows * cols or not np.all(np.isfinite(numbers)):
                 raise DataFormatError(
-                    path, f"line {number}: {key} needs {rows * cols} finite values, got {numbers.size}"
+                    path,
+                    f"line {number}: {key} needs {rows * cols} finite values, got {numbers.size}",
                 )
             matrices[key] = numbers.reshape(rows, cols)
         missing = [key for key in _REQUIRED if key not in matrices]
@@ -96,8 +97,10 @@ class KittiCalib:
             raise DataFormatError(path, f"missing calibration entries {', '.join(missing)}")
         extra = {k: v for k, v in matrices.items() if k not in _REQUIRED}
         return cls(
-            P2=matrices["P2"], R0_rect=matrices["R0_rect"],
-            Tr_velo_to_cam=matrices["Tr_velo_to_cam"], extra=extra,
+            P2=matrices["P2"],
+            R0_rect=matrices["R0_rect"],
+            Tr_velo_to_cam=matrices["Tr_velo_to_cam"],
+            extra=extra,
         )
 
     def to_text(self) -> str:

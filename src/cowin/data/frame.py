@@ -21,8 +21,8 @@ class Instance:
     """One labelled object of a frame.
 
     ``footprint`` is the instance's best footprint: ``complete`` (from a 3D box, or from points
-    aggregated over a sequence) or only ``observed`` (from this scan's points). Where both are known,
-    ``observed_footprint`` holds the scan's own one, for the boundary-completion analysis (§3.3).
+    aggregated over a sequence) or only ``observed`` (from this scan's points). Where both are
+    known, ``observed_footprint`` holds the scan's own one, for the boundary-completion analysis (§3.3).
     """
 
     class_name: str
@@ -42,7 +42,7 @@ class Instance:
 
     @property
     def num_points(self) -> int:
-        return int(len(self.point_indices))
+        return len(self.point_indices)
 
     @property
     def visibility(self) -> float | None:
@@ -69,8 +69,8 @@ class IgnoreRegion:
 class Frame:
     """One LiDAR scan with its labels, in the LiDAR frame.
 
-    ``points``: ``(N, 4)`` float32 ``x, y, z, intensity``. ``pose``: world-from-LiDAR (4x4) where the
-    dataset has poses. ``sources``: the files the frame was read from.
+    ``points``: ``(N, 4)`` float32 ``x, y, z, intensity``. ``pose``: world-from-LiDAR (4x4) where
+    the dataset has poses. ``sources``: the files the frame was read from.
     """
 
     frame_id: str

@@ -19,7 +19,9 @@ def finite_rows(path: str | Path, points: Float32[np.ndarray, "N 4"]) -> Bool[np
     return finite
 
 
-def read_bin_points(path: str | Path, *, drop_non_finite: bool = True) -> Float32[np.ndarray, "N 4"]:
+def read_bin_points(
+    path: str | Path, *, drop_non_finite: bool = True
+) -> Float32[np.ndarray, "N 4"]:
     """Read a ``.bin`` scan; a size that is not a multiple of 16 bytes is an error.
 
     Non-finite rows are dropped with a warning (``drop_non_finite=False`` keeps them, for callers
@@ -31,7 +33,8 @@ def read_bin_points(path: str | Path, *, drop_non_finite: bool = True) -> Float3
     size = path.stat().st_size
     if size % POINT_BYTES:
         raise DataFormatError(
-            path, f"size {size} bytes is not a multiple of {POINT_BYTES} (x, y, z, intensity float32)"
+            path,
+            f"size {size} bytes is not a multiple of {POINT_BYTES} (x, y, z, intensity float32)",
         )
     points = np.fromfile(path, dtype="<f4").reshape(-1, 4)
     if drop_non_finite:

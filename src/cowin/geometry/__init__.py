@@ -1,4 +1,4 @@
-"""Geometry shared by data, losses and evaluation: ROI, BEV grid, boxes, rasters, IoU, rectangles."""
+"""Geometry shared by data, losses and eval: ROI, BEV grid, boxes, rasters, IoU, rectangles."""
 
 from cowin.geometry.boxes import (
     bev_corners,

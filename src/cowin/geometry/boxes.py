@@ -56,7 +56,8 @@ def points_in_boxes(
     radius = 0.5 * np.hypot(boxes[:, 3], boxes[:, 4])
     for m, box in enumerate(boxes):
         near = np.flatnonzero(
-            (np.abs(points[:, 0] - box[0]) <= radius[m]) & (np.abs(points[:, 1] - box[1]) <= radius[m])
+            (np.abs(points[:, 0] - box[0]) <= radius[m])
+            & (np.abs(points[:, 1] - box[1]) <= radius[m])
         )
         inside[m, near] = points_in_box(points[near], box)
     return inside

@@ -1,4 +1,4 @@
-"""The region of interest and the BEV grid: metres <-> cells (conventions: rows are y, cols are x)."""
+"""The region of interest and the BEV grid: metres <-> cells (rows are y, columns are x)."""
 
 import math
 from dataclasses import dataclass
@@ -21,15 +21,20 @@ class Roi:
         for name in ("x_range", "y_range", "z_range"):
             low, high = getattr(self, name)
             if not low < high:
-                raise ConfigError(f"roi.{name} must be (low, high) with low < high, got {low, high}")
+                raise ConfigError(
+                    f"roi.{name} must be (low, high) with low < high, got {low, high}"
+                )
 
     def contains(self, points: Float[np.ndarray, "N _D"]) -> Bool[np.ndarray, " N"]:
         """The paper's P_roi filter: strict inequalities on x, y and z (§3.1)."""
         x, y, z = points[:, 0], points[:, 1], points[:, 2]
         return (
-            (x > self.x_range[0]) & (x < self.x_range[1])
-            & (y > self.y_range[0]) & (y < self.y_range[1])
-            & (z > self.z_range[0]) & (z < self.z_range[1])
+            (x > self.x_range[0])
+            & (x < self.x_range[1])
+            & (y > self.y_range[0])
+            & (y < self.y_range[1])
+            & (z > self.z_range[0])
+            & (z < self.z_range[1])
         )
 
 
@@ -88,8 +93,11 @@ class BevGrid:
 
     def inside(self, cells: Int[np.ndarray, "N 2"]) -> Bool[np.ndarray, " N"]:
         """Whether each ``(row, col)`` lies on the grid."""
-        return (cells[:, 0] >= 0) & (cells[:, 0] < self.ny) & (cells[:, 1] >= 0) & (
-            cells[:, 1] < self.nx
+        return (
+            (cells[:, 0] >= 0)
+            & (cells[:, 0] < self.ny)
+            & (cells[:, 1] >= 0)
+            & (cells[:, 1] < self.nx)
         )
 
     def centre_of(self, cells: Int[np.ndarray, "N 2"]) -> Float[np.ndarray, "N 2"]:

@@ -1,0 +1,70 @@
+"""The typed config loader: YAML overrides, unknown keys and bad types rejected."""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import pytest
+
+from cowin.config import apply_overrides, build_dataclass, load, to_plain
+from cowin.errors import ConfigError
+
+
+@dataclass(frozen=True, kw_only=True)
+class Inner:
+    size: int = 3
+    ratio: float = 0.5
+    kind: Literal["a", "b"] = "a"
+
+
+@dataclass(frozen=True, kw_only=True)
+class Outer:
+    name: str = "x"
+    depths: tuple[int, ...] = (2, 2)
+    span: tuple[float, float] = (0.0, 1.0)
+    inner: Inner = field(default_factory=Inner)
+    maybe: int | None = None
+    flag: bool = False
+
+
+def test_defaults_and_nested_overrides() -> None:
+    cfg = build_dataclass(Outer, {"inner": {"size": 5}, "depths": [1, 2, 3], "span": [0, 2]})
+    assert cfg.inner == Inner(size=5) and cfg.depths == (1, 2, 3) and cfg.span == (0.0, 2.0)
+    assert to_plain(cfg)["depths"] == [1, 2, 3]
+
+
+@pytest.mark.parametrize(
+    ("data", "message"),
+    [
+        ({"nmae": "y"}, "unknown config key"),
+        ({"inner": {"sise": 1}}, "inner.sise"),
+        ({"inner": {"size": "3"}}, "expected an integer"),
+        ({"inner": {"size": 2.5}}, "expected an integer"),
+        ({"inner": {"kind": "c"}}, "not one of"),
+        ({"span": [1.0]}, "expected 2 values"),
+        ({"flag": 1}, "true or false"),
+        ({"maybe": "no"}, "expected an integer"),
+    ],
+)
+def test_invalid_values_are_rejected(data: dict, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        build_dataclass(Outer, data)
+
+
+def test_yaml_with_base_and_dotted_overrides(tmp_path: Path) -> None:
+    (tmp_path / "base.yaml").write_text("inner:\n  size: 7\nname: base\n")
+    (tmp_path / "child.yaml").write_text("base: base.yaml\ninner:\n  ratio: 0.25\n")
+    cfg = load(Outer, tmp_path / "child.yaml", ["inner.kind=b", "maybe=4"])
+    assert cfg.inner == Inner(size=7, ratio=0.25, kind="b")
+    assert cfg.name == "base" and cfg.maybe == 4
+
+
+def test_yaml_errors_are_one_line(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="not found"):
+        load(Outer, tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("inner: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load(Outer, bad)
+    with pytest.raises(ConfigError, match=r"key\.sub=value"):
+        apply_overrides({}, ["novalue"])
