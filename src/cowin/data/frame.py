@@ -22,7 +22,8 @@ class Instance:
 
     ``footprint`` is the instance's best footprint: ``complete`` (from a 3D box, or from points
     aggregated over a sequence) or only ``observed`` (from this scan's points). Where both are
-    known, ``observed_footprint`` holds the scan's own one, for the boundary-completion analysis (§3.3).
+    known, ``observed_footprint`` holds the scan's own one, for the boundary-completion
+    analysis (§3.3).
     """
 
     class_name: str

@@ -14,7 +14,7 @@ def polygon_area(polygon: Float[np.ndarray, "V 2"]) -> float:
 
 
 def convex_hull(points: Float[np.ndarray, "N 2"]) -> Float[np.ndarray, "V 2"]:
-    """Counter-clockwise convex hull; degenerate sets (< 3 points, collinear) give their extremes."""
+    """Counter-clockwise convex hull; degenerate sets (< 3 points, collinear): their extremes."""
     unique = np.unique(points, axis=0)
     if len(unique) >= 3:
         try:
