@@ -1,0 +1,328 @@
+"""Waymo Open Dataset v2 loader: Parquet components read with pyarrow, no TensorFlow (formats §3).
+
+A dataset root (one split, e.g. ``training/``) holds one folder per component, one file per
+20 s segment: ``{root}/{component}/{context_name}.parquet``. This loader reads ``lidar``,
+``lidar_calibration``, ``lidar_pose``, ``vehicle_pose`` and ``lidar_box``, turns the range images of
+all five lasers into points in the vehicle frame (formats.md §3.6, with the TOP laser's per-pixel
+pose compensation into the frame pose, which is the frame the 3D labels are in), and the boxes into
+instances. The vehicle frame has the LiDAR-frame axes of `cowin.conventions` (x forward, y left,
+z up). Intensity is kept raw (Waymo's is not scaled to [0, 1] like KITTI's).
+
+Frame ids: ``"<context_name>/<timestamp_micros>"``, or the position in the sorted index of all
+frames of all segments (`WaymoIndex`).
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+from jaxtyping import Float, Float32, Int
+
+from cowin.data.frame import Frame, Instance
+from cowin.errors import DataFormatError
+from cowin.geometry import bev_corners, points_in_boxes
+
+SEGMENT = "key.segment_context_name"
+TIMESTAMP = "key.frame_timestamp_micros"
+LASER = "key.laser_name"
+OBJECT_ID = "key.laser_object_id"
+
+LIDAR_RETURN = "[LiDARComponent].range_image_return{}"
+CALIB = "[LiDARCalibrationComponent]"
+POSE_RETURN1 = "[LiDARPoseComponent].range_image_return1"
+VEHICLE_POSE = "[VehiclePoseComponent].world_from_vehicle.transform"
+BOX = "[LiDARBoxComponent]"
+
+LASER_NAMES = {1: "TOP", 2: "FRONT", 3: "SIDE_LEFT", 4: "SIDE_RIGHT", 5: "REAR"}
+TOP = 1
+# label.proto Label.Type -> our class names; TYPE_UNKNOWN (0) is dropped.
+DEFAULT_CLASS_MAP: dict[int, str] = {1: "Vehicle", 2: "Pedestrian", 3: "Sign", 4: "Cyclist"}
+
+BOX_COLUMNS = [
+    f"{BOX}.box.center.x", f"{BOX}.box.center.y", f"{BOX}.box.center.z",
+    f"{BOX}.box.size.x", f"{BOX}.box.size.y", f"{BOX}.box.size.z", f"{BOX}.box.heading",
+]  # fmt: skip
+
+
+def component_path(root: Path, component: str, context: str) -> Path:
+    return root / component / f"{context}.parquet"
+
+
+def read_component(path: Path, columns: list[str], filters: list | None = None) -> pa.Table:
+    """Read the named columns of one component file; every failure names the file."""
+    if not path.is_file():
+        raise DataFormatError(path, "component file not found")
+    try:
+        schema = pq.read_schema(path)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise DataFormatError(path, f"not a readable Parquet file ({err})") from None
+    missing = [name for name in columns if name not in schema.names]
+    if missing:
+        raise DataFormatError(path, f"missing column {missing[0]}")
+    try:
+        return pq.read_table(path, columns=columns, filters=filters)
+    except (pa.ArrowInvalid, OSError) as err:
+        raise DataFormatError(path, f"not a readable Parquet file ({err})") from None
+
+
+def _transform(values: object, path: Path, what: str) -> Float[np.ndarray, "4 4"]:
+    matrix = np.asarray(
+        values, dtype=np.float64
+    )  # the test files store float32: cast, don't assert
+    if matrix.size != 16:
+        raise DataFormatError(path, f"{what} must hold 16 values, got {matrix.size}")
+    return matrix.reshape(4, 4)
+
+
+def _image(values: object, shape: object, path: Path, what: str) -> Float32[np.ndarray, "H W C"]:
+    dims = tuple(int(d) for d in np.asarray(shape).ravel())
+    flat = np.asarray(values, dtype=np.float32)
+    if len(dims) != 3 or flat.size != int(np.prod(dims)):
+        raise DataFormatError(path, f"{what} holds {flat.size} values but its shape is {dims}")
+    return flat.reshape(dims)
+
+
+@dataclass(frozen=True, kw_only=True)
+class LaserCalibration:
+    """One laser's calibration: extrinsic (LiDAR -> vehicle) and beam inclinations (radians)."""
+
+    extrinsic: Float[np.ndarray, "4 4"]
+    inclination_min: float
+    inclination_max: float
+    inclinations: Float[np.ndarray, " H"] | None  # non-uniform beams; None means uniform
+
+    def row_inclinations(self, height: int) -> Float[np.ndarray, " H"]:
+        """Inclination of each range-image row; row 0 is the highest beam (formats.md §3.6.1)."""
+        if self.inclinations is not None:
+            incl = np.asarray(self.inclinations, dtype=np.float64)
+        else:
+            span = self.inclination_max - self.inclination_min
+            incl = self.inclination_min + (np.arange(height) + 0.5) * span / height
+        return incl[::-1]
+
+    def column_azimuths(self, width: int) -> Float[np.ndarray, " W"]:
+        """Azimuth of each column in the sensor frame (formats.md §3.6.2)."""
+        correction = np.arctan2(self.extrinsic[1, 0], self.extrinsic[0, 0])
+        ratios = (width - np.arange(width) - 0.5) / width
+        return (2.0 * ratios - 1.0) * np.pi - correction
+
+
+def rotation_from_rpy(rpy: Float[np.ndarray, "N 3"]) -> Float[np.ndarray, "N 3 3"]:
+    """``Rz(yaw) · Ry(pitch) · Rx(roll)`` for each (roll, pitch, yaw) row (formats.md §3.6.5)."""
+    roll, pitch, yaw = rpy[:, 0], rpy[:, 1], rpy[:, 2]
+    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
+                              np.cos(yaw), np.sin(yaw))  # fmt: skip
+    return np.stack(
+        [
+            np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], axis=1),
+            np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], axis=1),
+            np.stack([-sp, cp * sr, cp * cr], axis=1),
+        ],
+        axis=1,
+    )
+
+
+def range_image_to_points(
+    image: Float32[np.ndarray, "H W C"],
+    calib: LaserCalibration,
+    pixel_pose: Float32[np.ndarray, "H W 6"] | None = None,
+    frame_pose: Float[np.ndarray, "4 4"] | None = None,
+) -> Float32[np.ndarray, "N 4"]:
+    """Valid pixels (range > 0) of one range image as vehicle-frame ``x, y, z, intensity``."""
+    height, width = image.shape[:2]
+    rows, cols = np.nonzero(image[:, :, 0] > 0)
+    r = image[rows, cols, 0].astype(np.float64)
+    incl = calib.row_inclinations(height)[rows]
+    az = calib.column_azimuths(width)[cols]
+    sensor = np.stack(
+        [r * np.cos(incl) * np.cos(az), r * np.cos(incl) * np.sin(az), r * np.sin(incl)], axis=1
+    )
+    vehicle = sensor @ calib.extrinsic[:3, :3].T + calib.extrinsic[:3, 3]
+    if pixel_pose is not None and frame_pose is not None:
+        pose = pixel_pose[rows, cols].astype(np.float64)  # (N, 6): roll, pitch, yaw, x, y, z
+        world = np.einsum("nij,nj->ni", rotation_from_rpy(pose[:, :3]), vehicle) + pose[:, 3:]
+        inverse = np.linalg.inv(frame_pose)
+        vehicle = world @ inverse[:3, :3].T + inverse[:3, 3]
+    intensity = image[rows, cols, 1].astype(np.float64)
+    return np.concatenate([vehicle, intensity[:, None]], axis=1).astype(np.float32)
+
+
+@dataclass(frozen=True)
+class WaymoIndex:
+    """All frames of a split, ``(context_name, timestamp_micros)`` sorted, from the key columns."""
+
+    root: Path
+    frames: tuple[tuple[str, int], ...]
+
+    @classmethod
+    def build(cls, root: str | Path) -> "WaymoIndex":
+        root = Path(root)
+        lidar_dir = root / "lidar"
+        files = sorted(lidar_dir.glob("*.parquet")) if lidar_dir.is_dir() else []
+        if not files:
+            raise DataFormatError(lidar_dir, "no lidar/*.parquet segment files")
+        frames: set[tuple[str, int]] = set()
+        for path in files:
+            table = read_component(path, [SEGMENT, TIMESTAMP])
+            frames.update(
+                zip(table[SEGMENT].to_pylist(), table[TIMESTAMP].to_pylist(), strict=True)
+            )
+        return cls(root=root, frames=tuple(sorted(frames)))
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+    def resolve(self, frame_id: str) -> tuple[str, int]:
+        """A frame id (``context/timestamp``, a timestamp, or an index) -> (context, timestamp)."""
+        context, sep, stamp = frame_id.rpartition("/")
+        if sep and stamp.isdigit() and (context, int(stamp)) in set(self.frames):
+            return context, int(stamp)
+        if frame_id.isdigit():
+            number = int(frame_id)
+            matches = [frame for frame in self.frames if frame[1] == number]
+            if len(matches) == 1:
+                return matches[0]
+            if number < len(self.frames):
+                return self.frames[number]
+        raise DataFormatError(self.root, f"frame {frame_id!r} not found in {len(self)} frames")
+
+
+def read_calibrations(root: Path, context: str) -> dict[int, LaserCalibration]:
+    path = component_path(root, "lidar_calibration", context)
+    columns = [LASER, f"{CALIB}.extrinsic.transform", f"{CALIB}.beam_inclination.min",
+               f"{CALIB}.beam_inclination.max", f"{CALIB}.beam_inclination.values"]  # fmt: skip
+    table = read_component(path, columns, [(SEGMENT, "=", context)]).to_pydict()
+    out = {}
+    for i, laser in enumerate(table[LASER]):
+        values = table[columns[4]][i]
+        out[int(laser)] = LaserCalibration(
+            extrinsic=_transform(table[columns[1]][i], path, "extrinsic.transform"),
+            inclination_min=float(table[columns[2]][i]),
+            inclination_max=float(table[columns[3]][i]),
+            inclinations=None if values is None else np.asarray(values, dtype=np.float64),
+        )
+    return out
+
+
+def read_frame_pose(root: Path, context: str, stamp: int) -> Float[np.ndarray, "4 4"]:
+    path = component_path(root, "vehicle_pose", context)
+    table = read_component(path, [VEHICLE_POSE], [(SEGMENT, "=", context), (TIMESTAMP, "=", stamp)])
+    if table.num_rows != 1:
+        raise DataFormatError(path, f"expected one pose for frame {stamp}, found {table.num_rows}")
+    return _transform(table[VEHICLE_POSE][0].as_py(), path, "world_from_vehicle.transform")
+
+
+def read_top_pixel_pose(
+    root: Path, context: str, stamp: int
+) -> Float32[np.ndarray, "H W 6"] | None:
+    path = component_path(root, "lidar_pose", context)
+    columns = [LASER, f"{POSE_RETURN1}.values", f"{POSE_RETURN1}.shape"]
+    table = read_component(path, columns, [(SEGMENT, "=", context), (TIMESTAMP, "=", stamp)])
+    rows = table.to_pydict()
+    for i, laser in enumerate(rows[LASER]):
+        if int(laser) == TOP:
+            return _image(rows[columns[1]][i], rows[columns[2]][i], path, "TOP pixel pose")
+    return None
+
+
+def read_points(
+    root: Path, context: str, stamp: int, *, returns: tuple[int, ...] = (1, 2)
+) -> tuple[Float32[np.ndarray, "N 4"], Int[np.ndarray, " N"]]:
+    """All lasers' points of one frame (vehicle frame) and the laser name of each point."""
+    calibs = read_calibrations(root, context)
+    frame_pose = read_frame_pose(root, context, stamp)
+    pixel_pose = read_top_pixel_pose(root, context, stamp)
+    path = component_path(root, "lidar", context)
+    columns = [LASER] + [
+        LIDAR_RETURN.format(k) + part for k in returns for part in (".values", ".shape")
+    ]
+    table = read_component(path, columns, [(SEGMENT, "=", context), (TIMESTAMP, "=", stamp)])
+    rows = table.to_pydict()
+    clouds, lasers = [], []
+    for i, laser in enumerate(rows[LASER]):
+        laser = int(laser)
+        if laser not in calibs:
+            raise DataFormatError(path, f"laser {LASER_NAMES.get(laser, laser)} has no calibration")
+        for k in returns:
+            column = LIDAR_RETURN.format(k)
+            if rows[column + ".values"][i] is None:
+                continue
+            image = _image(rows[column + ".values"][i], rows[column + ".shape"][i], path, column)
+            pose = pixel_pose if laser == TOP else None
+            cloud = range_image_to_points(image, calibs[laser], pose, frame_pose)
+            clouds.append(cloud)
+            lasers.append(np.full(len(cloud), laser, dtype=np.int64))
+    if not clouds:
+        return np.zeros((0, 4), dtype=np.float32), np.zeros((0,), dtype=np.int64)
+    return np.concatenate(clouds), np.concatenate(lasers)
+
+
+def read_boxes(root: Path, context: str, stamp: int) -> dict[str, list]:
+    path = component_path(root, "lidar_box", context)
+    columns = [OBJECT_ID, f"{BOX}.type", *BOX_COLUMNS, f"{BOX}.difficulty_level.detection"]
+    table = read_component(path, columns, [(SEGMENT, "=", context), (TIMESTAMP, "=", stamp)])
+    return table.to_pydict()
+
+
+def load_waymo_frame(
+    root: str | Path,
+    frame_id: str,
+    *,
+    class_map: dict[int, str] = DEFAULT_CLASS_MAP,
+    index: WaymoIndex | None = None,
+) -> Frame:
+    """One frame of a v2 split: points of all lasers (both returns) and the labelled boxes."""
+    root = Path(root)
+    index = index or WaymoIndex.build(root)
+    context, stamp = index.resolve(str(frame_id))
+    points, _ = read_points(root, context, stamp)
+    boxes = read_boxes(root, context, stamp)
+    kept = [i for i, kind in enumerate(boxes[f"{BOX}.type"]) if int(kind) in class_map]
+    array = np.array([[boxes[c][i] for c in BOX_COLUMNS] for i in kept], dtype=np.float64)
+    array = array.reshape(-1, 7)
+    inside = points_in_boxes(points, array)
+    footprints = bev_corners(array[:, [0, 1, 3, 4, 6]])
+    instances = tuple(
+        Instance(
+            class_name=class_map[int(boxes[f"{BOX}.type"][i])],
+            box=array[j],
+            footprint=footprints[j],
+            footprint_kind="complete",
+            point_indices=np.flatnonzero(inside[j]),
+            track_id=str(boxes[OBJECT_ID][i]),
+            difficulty=int(boxes[f"{BOX}.difficulty_level.detection"][i] or 0),
+        )
+        for j, i in enumerate(kept)
+    )
+    sources = tuple(
+        str(component_path(root, c, context))
+        for c in ("lidar", "lidar_calibration", "lidar_pose", "vehicle_pose", "lidar_box")
+    )
+    return Frame(
+        frame_id=str(stamp),
+        points=points,
+        instances=instances,
+        sequence=context,
+        pose=read_frame_pose(root, context, stamp),
+        sources=sources,
+    )
+
+
+class WaymoDataset:
+    """The frames of one v2 split folder, in `WaymoIndex` order."""
+
+    def __init__(self, root: str | Path, *, class_map: dict[int, str] = DEFAULT_CLASS_MAP) -> None:
+        self.root = Path(root)
+        self.index = WaymoIndex.build(self.root)
+        self.class_map = class_map
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def __getitem__(self, i: int) -> Frame:
+        context, stamp = self.index.frames[i]
+        return load_waymo_frame(
+            self.root, f"{context}/{stamp}", class_map=self.class_map, index=self.index
+        )
