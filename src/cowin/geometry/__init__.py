@@ -8,6 +8,7 @@ from cowin.geometry.boxes import (
     rotate_boxes_z,
 )
 from cowin.geometry.grid import BevGrid, Roi
+from cowin.geometry.inside import point_indices_in_boxes
 from cowin.geometry.iou import bev_intersection, bev_iou, iou_3d
 from cowin.geometry.raster import (
     instance_id_map,
@@ -36,6 +37,7 @@ __all__ = [
     "mask_cell_corners",
     "mask_min_area_rect",
     "min_area_rect",
+    "point_indices_in_boxes",
     "points_in_box",
     "points_in_boxes",
     "points_in_polygon",

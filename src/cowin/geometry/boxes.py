@@ -4,6 +4,7 @@ import numpy as np
 from jaxtyping import Bool, Float
 
 from cowin.conventions import wrap_angle
+from cowin.geometry.inside import point_indices_in_boxes
 
 
 def bev_corners(boxes: Float[np.ndarray, "M 5"]) -> Float[np.ndarray, "M 4 2"]:
@@ -49,17 +50,10 @@ def points_in_box(
 def points_in_boxes(
     points: Float[np.ndarray, "N _D"], boxes: Float[np.ndarray, "M 7"]
 ) -> Bool[np.ndarray, "M N"]:
-    """``points_in_box`` for several boxes; each box tests only points near its bounding circle."""
+    """``points_in_box`` for several boxes at once, as an ``(M, N)`` mask."""
     inside = np.zeros((len(boxes), len(points)), dtype=bool)
-    if len(boxes) == 0 or len(points) == 0:
-        return inside
-    radius = 0.5 * np.hypot(boxes[:, 3], boxes[:, 4])
-    for m, box in enumerate(boxes):
-        near = np.flatnonzero(
-            (np.abs(points[:, 0] - box[0]) <= radius[m])
-            & (np.abs(points[:, 1] - box[1]) <= radius[m])
-        )
-        inside[m, near] = points_in_box(points[near], box)
+    for m, indices in enumerate(point_indices_in_boxes(points, boxes)):
+        inside[m, indices] = True
     return inside
 
 

@@ -39,18 +39,23 @@ def _window(grid: BevGrid, polygon: Float[np.ndarray, "V 2"]) -> tuple[slice, sl
     return slice(row0, row1), slice(col0, col1)
 
 
+def _paint(
+    grid: BevGrid, polygon: Float[np.ndarray, "V 2"], mask: Bool[np.ndarray, "Y X"]
+) -> None:
+    """Set the cells of ``mask`` whose centres lie inside ``polygon``, touching only its window."""
+    window = _window(grid, polygon)
+    if window is None or len(polygon) < 3:
+        return
+    rows, cols = window
+    cx, cy = np.meshgrid(grid.x_centres()[cols], grid.y_centres()[rows])  # (y, x) like the map
+    inside = points_in_polygon(np.stack([cx.ravel(), cy.ravel()], axis=1), polygon)
+    mask[rows, cols] = inside.reshape(cx.shape)
+
+
 def rasterize_polygon(grid: BevGrid, polygon: Float[np.ndarray, "V 2"]) -> Bool[np.ndarray, "Y X"]:
     """The footprint mask ``(Y, X)`` of one polygon in metres."""
     mask = np.zeros(grid.shape, dtype=bool)
-    window = _window(grid, polygon)
-    if window is None or len(polygon) < 3:
-        return mask
-    rows, cols = window
-    xs = grid.x_centres()[cols]
-    ys = grid.y_centres()[rows]
-    cx, cy = np.meshgrid(xs, ys)  # (y, x) order, like the map
-    inside = points_in_polygon(np.stack([cx.ravel(), cy.ravel()], axis=1), polygon)
-    mask[rows, cols] = inside.reshape(cx.shape)
+    _paint(grid, polygon, mask)
     return mask
 
 
@@ -60,7 +65,7 @@ def rasterize_polygons(
     """One boolean mask per polygon, ``(M, Y, X)``; overlapping polygons may share cells."""
     masks = np.zeros((len(polygons), *grid.shape), dtype=bool)
     for m, polygon in enumerate(polygons):
-        masks[m] = rasterize_polygon(grid, polygon)
+        _paint(grid, polygon, masks[m])
     return masks
 
 
