@@ -9,6 +9,7 @@ from cowin.geometry import (
     BevGrid,
     Roi,
     bev_corners,
+    bev_intersection,
     bev_iou,
     box_corners_3d,
     convex_hull,
@@ -228,3 +229,27 @@ def test_mask_min_area_rect_of_rasterised_box() -> None:
     assert np.cos(rect[4] - box[4]) == pytest.approx(1.0, abs=1e-3)
     with pytest.raises(ValueError):
         mask_min_area_rect(grid, np.zeros(grid.shape, dtype=bool))
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.3, -1.2, 2.0, np.pi / 2, 3.0])
+def test_bev_iou_shared_edge_lines_at_any_heading(yaw: float) -> None:
+    """Shifted copies share (nearly) collinear edges: float noise must not count them twice."""
+    box = np.array([[10.0, -4.0, 4.0, 2.0, yaw]])
+    along = np.array([np.cos(yaw), np.sin(yaw)])
+    across = np.array([-np.sin(yaw), np.cos(yaw)])
+    for d in np.linspace(0.05, 1.9, 25):
+        shifted = box.copy()
+        shifted[0, :2] += d * along
+        assert bev_iou(box, shifted)[0, 0] == pytest.approx((4 - d) / (4 + d), abs=1e-9)
+        shifted = box.copy()
+        shifted[0, :2] += 0.5 * d * across
+        assert bev_iou(box, shifted)[0, 0] == pytest.approx((2 - d / 2) / (2 + d / 2), abs=1e-9)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.3, 1.1, 2.5])
+def test_bev_touching_boxes_do_not_intersect(yaw: float) -> None:
+    box = np.array([[1.3, -0.7, 4.0, 2.0, yaw]])
+    neighbour = box.copy()
+    neighbour[0, :2] += 3.0 * np.array([np.cos(yaw), np.sin(yaw)])  # front edge meets rear edge
+    neighbour[0, 2:4] = [2.0, 1.0]  # smaller, so the shared segment is not symmetric
+    assert bev_intersection(box, neighbour)[0, 0] == pytest.approx(0.0, abs=1e-9)

@@ -12,6 +12,9 @@ from jaxtyping import Float
 
 from cowin.geometry.boxes import bev_corners
 
+_PARALLEL_TOL = 1e-10  # |sin| of the angle below which two edges count as parallel
+_ON_LINE_TOL = 1e-9  # m^2: |cross| below which a point counts as on an edge line (metre scale)
+
 
 def _clipped_edge_area(
     edges_from: Float[np.ndarray, "N M 4 2 2"],
@@ -28,14 +31,24 @@ def _clipped_edge_area(
     ej = e[:, :, None, :, :]
     num = ej[..., 0] * rel[..., 1] - ej[..., 1] * rel[..., 0]
     den = ej[..., 0] * d[:, :, :, None, 1] - ej[..., 1] * d[:, :, :, None, 0]
+    # Nearly parallel edges get the exact parallel treatment, and a point within float noise of an
+    # edge line counts as on it: otherwise rounding can count a shared edge twice or not at all.
+    length = np.hypot(ej[..., 0], ej[..., 1]) * np.hypot(d[:, :, :, None, 0], d[:, :, :, None, 1])
+    parallel = np.abs(den) <= _PARALLEL_TOL * length
+    den = np.where(parallel, 0.0, den)
     with np.errstate(divide="ignore", invalid="ignore"):
         t = -num / den
     t_lo = np.where(den > 0, t, 0.0).max(axis=3)  # (N, M, 4)
     t_hi = np.where(den < 0, t, 1.0).min(axis=3)
     t_lo = np.clip(t_lo, 0.0, 1.0)
     t_hi = np.clip(t_hi, 0.0, 1.0)
-    outside = (num < 0) if closed else (num <= 0)
-    parallel_out = ((den == 0) & outside).any(axis=3)
+    on_line = np.abs(num) <= _ON_LINE_TOL
+    if closed:  # keep A's edges on B's boundary, but only where both interiors lie on one side
+        same_direction = ej[..., 0] * d[:, :, :, None, 0] + ej[..., 1] * d[:, :, :, None, 1] > 0
+        outside = (num < -_ON_LINE_TOL) | (on_line & ~same_direction)
+    else:
+        outside = (num < 0) | on_line
+    parallel_out = (parallel & outside).any(axis=3)
     keep = (t_hi > t_lo) & ~parallel_out
     p_lo = a0 + t_lo[..., None] * d
     p_hi = a0 + t_hi[..., None] * d
