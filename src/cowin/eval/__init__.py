@@ -1,0 +1,1 @@
+"""Metrics of the paper as pure numpy functions over predictions and ground truth (no torch)."""

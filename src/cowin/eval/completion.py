@@ -1,0 +1,182 @@
+"""Boundary-completion analysis (paper §3.3 "Boundary Completion").
+
+For every instance and every scan, the ratio ``observed area / complete area`` of its BEV mask;
+per instance only the best (maximum) ratio over all scans is kept: "the scan with the greatest
+visibility for that instance". Instances whose best observed ratio stays below
+``min_visibility`` (default 0.1, i.e. never more than a tenth of the footprint seen; the paper's
+threshold is not given) are excluded. The same statistic is computed for predicted masks: per
+scan, ``|pred ∩ complete| / |complete|`` with the prediction matched to the complete footprint by
+maximum IoU (Hungarian; an unmatched footprint scores 0), summarised over the instances retained by
+the observed analysis, so that both numbers describe the same set of objects.
+
+Inputs are neutral rows (instance key, scan, observed area, complete area): `CompletionRow`, or
+any object with those attributes (`CompletionRowLike`; e.g. the SemanticKITTI loader's
+``cowin.data.completion_cache.CompletionRow``). Areas may be m² or cells, as long as both use the
+same unit; keys must be unique over everything passed in (prefix them with the sequence). Ratios
+above 1 (an observed polygon reaching past the complete one) are kept in the statistics and fall
+into the last histogram bin. Pure numpy.
+"""
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from jaxtyping import Bool
+from scipy.optimize import linear_sum_assignment
+
+DEFAULT_MIN_VISIBILITY = 0.1
+HISTOGRAM_EDGES: tuple[float, ...] = tuple(np.linspace(0.0, 1.0, 11).tolist())
+
+
+@runtime_checkable
+class CompletionRowLike(Protocol):
+    """What the analysis reads from a row."""
+
+    @property
+    def key(self) -> str: ...
+    @property
+    def scan(self) -> str: ...
+    @property
+    def observed_area(self) -> float: ...
+    @property
+    def complete_area(self) -> float: ...
+
+
+@dataclass(frozen=True, kw_only=True)
+class CompletionRow:
+    """One instance seen in one scan: its observed and its complete footprint area."""
+
+    key: str
+    scan: str
+    observed_area: float
+    complete_area: float
+
+
+@dataclass(frozen=True, kw_only=True)
+class CompletionSummary:
+    """Statistics of the per-instance best ratios of the retained instances."""
+
+    count: int
+    excluded: int
+    mean: float
+    median: float
+    q1: float
+    q3: float
+    minimum: float
+    maximum: float
+    histogram_edges: tuple[float, ...]
+    histogram_counts: tuple[int, ...]
+
+
+@dataclass(frozen=True, kw_only=True)
+class CompletionReport:
+    """The observed-mask analysis and, where predictions were given, the predicted-mask one."""
+
+    min_visibility: float
+    observed: CompletionSummary
+    predicted: CompletionSummary | None
+    best_observed: dict[str, float]
+    best_predicted: dict[str, float] | None
+
+
+def best_ratios(rows: Iterable[CompletionRowLike]) -> dict[str, float]:
+    """The maximum ``observed / complete`` over the scans of each instance (0 if complete is 0)."""
+    best: dict[str, float] = {}
+    for row in rows:
+        ratio = row.observed_area / row.complete_area if row.complete_area > 0 else 0.0
+        best[row.key] = max(best.get(row.key, 0.0), ratio)
+    return best
+
+
+def summarise(ratios: Sequence[float], excluded: int = 0) -> CompletionSummary:
+    """Mean, median, quartiles, extremes and a 10-bin histogram over [0, 1] (last bin takes > 1)."""
+    values = np.asarray(ratios, dtype=np.float64)
+    counts = np.histogram(np.clip(values, 0.0, 1.0), bins=np.asarray(HISTOGRAM_EDGES))[0]
+    if values.size == 0:
+        nan = float("nan")
+        return CompletionSummary(
+            count=0,
+            excluded=excluded,
+            mean=nan,
+            median=nan,
+            q1=nan,
+            q3=nan,
+            minimum=nan,
+            maximum=nan,
+            histogram_edges=HISTOGRAM_EDGES,
+            histogram_counts=tuple(int(c) for c in counts),
+        )
+    q1, median, q3 = np.quantile(values, [0.25, 0.5, 0.75])
+    return CompletionSummary(
+        count=int(values.size),
+        excluded=excluded,
+        mean=float(values.mean()),
+        median=float(median),
+        q1=float(q1),
+        q3=float(q3),
+        minimum=float(values.min()),
+        maximum=float(values.max()),
+        histogram_edges=HISTOGRAM_EDGES,
+        histogram_counts=tuple(int(c) for c in counts),
+    )
+
+
+def completion_analysis(
+    observed_rows: Iterable[CompletionRowLike],
+    predicted_rows: Iterable[CompletionRowLike] | None = None,
+    *,
+    min_visibility: float = DEFAULT_MIN_VISIBILITY,
+) -> CompletionReport:
+    """Best-case visibility per instance, for observed and (optionally) predicted masks."""
+    best_observed = best_ratios(observed_rows)
+    kept = sorted(key for key, ratio in best_observed.items() if ratio >= min_visibility)
+    excluded = len(best_observed) - len(kept)
+    observed = summarise([best_observed[key] for key in kept], excluded)
+    if predicted_rows is None:
+        return CompletionReport(
+            min_visibility=min_visibility,
+            observed=observed,
+            predicted=None,
+            best_observed=best_observed,
+            best_predicted=None,
+        )
+    best_predicted = best_ratios(predicted_rows)
+    predicted = summarise([best_predicted.get(key, 0.0) for key in kept], excluded)
+    return CompletionReport(
+        min_visibility=min_visibility,
+        observed=observed,
+        predicted=predicted,
+        best_observed=best_observed,
+        best_predicted=best_predicted,
+    )
+
+
+def predicted_rows(
+    scan: str,
+    instance_keys: Sequence[str],
+    complete_masks: Bool[np.ndarray, "M Y X"],
+    pred_masks: Bool[np.ndarray, "_ Y X"],
+) -> list[CompletionRow]:
+    """Rows ``(key, scan, |pred ∩ complete|, |complete|)`` with each complete footprint matched to
+    one predicted mask by maximum-IoU assignment (areas in cells)."""
+    cells = complete_masks.shape[1] * complete_masks.shape[2]
+    complete = complete_masks.reshape(len(complete_masks), cells).astype(np.float64)
+    pred = pred_masks.reshape(len(pred_masks), cells).astype(np.float64)
+    inter = complete @ pred.T  # (M, D): shared cells of every footprint/prediction pair
+    union = complete.sum(1)[:, None] + pred.sum(1)[None, :] - inter
+    iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+    matched = np.zeros(len(complete))
+    if iou.size:
+        rows, cols = linear_sum_assignment(iou, maximize=True)
+        keep = iou[rows, cols] > 0
+        matched[rows[keep]] = inter[rows[keep], cols[keep]]
+    return [
+        CompletionRow(
+            key=key,
+            scan=scan,
+            observed_area=float(matched[m]),
+            complete_area=float(complete[m].sum()),
+        )
+        for m, key in enumerate(instance_keys)
+    ]

@@ -1,0 +1,247 @@
+"""The on-disk format of BEV predictions and ground truth that ``cowin evaluate masks|waymo`` reads.
+
+One ``.npz`` file per frame (``numpy.savez_compressed``, read with ``allow_pickle=False``), the
+same layout for predictions and ground truth, so any detector's output can be scored. ``M`` is the
+number of instances in the frame (0 is allowed); ``Y X`` the BEV grid shape.
+
+=================  ===========  ================================================================
+key                dtype/shape  meaning
+=================  ===========  ================================================================
+``format``         str ()       ``"cowin-bev-frame/1"``
+``frame_id``       str ()       pairs a prediction file with its ground-truth file
+``class_names``    str (K,)     names of the label indices (must equal between pred and GT)
+``labels``         int64 (M,)   class index in ``[0, K)``
+``scores``         float64 (M,) confidence in [0, 1]; ground truth stores 1.0
+``boxes``          float64 (M,7) ``(x, y, z, dx, dy, dz, yaw)``, LiDAR frame, metres/radians;
+                                ``z``/``dz`` are NaN where heights are unknown (BEV-only)
+``mask_shape``     int64 (2,)   ``(Y, X)``; present when any map below is stored
+``masks``          uint8        optional: ``np.packbits`` of the ``(M, Y*X)`` row-major flattened
+                                masks along the last axis (big-endian bits), ``(M, ceil(Y*X/8))``
+``crowd``          uint8        optional, same packing: ignore regions (KITTI DontCare in BEV,
+                                Waymo NLZ) scored as COCO ``iscrowd`` ground truth
+``valid``          uint8        optional, same packing, one row: the cells where the ground
+                                truth is known (mIoU ignores the others); absent means all
+``num_points``     int64 (M,)   optional (GT): LiDAR points in the box; -1 unknown
+``difficulty``     int64 (M,)   optional (GT): Waymo stored difficulty, 0 unset, 1, 2
+``overlap_nlz``    bool (M,)    optional (predictions): inside a no-label zone, never an FP
+=================  ===========  ================================================================
+
+Every reading error raises `DataFormatError` naming the file. See ``docs/prediction-format.md``.
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from jaxtyping import Bool, Float, Int
+
+from cowin.errors import DataFormatError
+
+FORMAT = "cowin-bev-frame/1"
+_OPTIONAL_PER_INSTANCE = {"num_points": np.int64, "difficulty": np.int64, "overlap_nlz": np.bool_}
+
+
+@dataclass(frozen=True, kw_only=True)
+class FrameRecord:
+    """The instances of one frame (predicted or ground truth) as the evaluators consume them."""
+
+    frame_id: str
+    class_names: tuple[str, ...]
+    labels: Int[np.ndarray, " M"]
+    scores: Float[np.ndarray, " M"]
+    boxes: Float[np.ndarray, "M 7"]
+    masks: Bool[np.ndarray, "M Y X"] | None = None
+    crowd: Bool[np.ndarray, "_ Y X"] | None = None
+    valid: Bool[np.ndarray, "Y X"] | None = None
+    num_points: Int[np.ndarray, " M"] | None = None
+    difficulty: Int[np.ndarray, " M"] | None = None
+    overlap_nlz: Bool[np.ndarray, " M"] | None = None
+    source: str = ""  # the file it was read from (for error messages); "" when built in memory
+
+    @property
+    def num_instances(self) -> int:
+        return len(self.labels)
+
+    @property
+    def grid_shape(self) -> tuple[int, int] | None:
+        """``(Y, X)`` of the stored maps, or None for a boxes-only frame."""
+        for grid_map in (self.masks, self.crowd):
+            if grid_map is not None:
+                return (int(grid_map.shape[1]), int(grid_map.shape[2]))
+        return None if self.valid is None else (int(self.valid.shape[0]), int(self.valid.shape[1]))
+
+
+def _pack(maps: np.ndarray) -> np.ndarray:
+    flat = maps.reshape(len(maps), maps.shape[1] * maps.shape[2])  # (M, Y*X) row-major
+    return np.packbits(flat.astype(bool), axis=-1)
+
+
+def write_frame(path: str | Path, record: FrameRecord) -> None:
+    """Write ``record`` to ``path`` (a ``.npz``) in the format of the module docstring."""
+    arrays: dict[str, np.ndarray] = {
+        "format": np.array(FORMAT),
+        "frame_id": np.array(record.frame_id),
+        "class_names": np.array(record.class_names, dtype=str),
+        "labels": np.asarray(record.labels, dtype=np.int64),
+        "scores": np.asarray(record.scores, dtype=np.float64),
+        "boxes": np.asarray(record.boxes, dtype=np.float64).reshape(-1, 7),
+    }
+    shape = record.grid_shape
+    if shape is not None:
+        arrays["mask_shape"] = np.array(shape, dtype=np.int64)
+    if record.masks is not None:
+        arrays["masks"] = _pack(record.masks)
+    if record.crowd is not None:
+        arrays["crowd"] = _pack(record.crowd)
+    if record.valid is not None:
+        arrays["valid"] = _pack(record.valid[None])
+    for key, dtype in _OPTIONAL_PER_INSTANCE.items():
+        value = getattr(record, key)
+        if value is not None:
+            arrays[key] = np.asarray(value, dtype=dtype)
+    np.savez_compressed(Path(path), **arrays)
+
+
+def _unpack(path: Path, packed: np.ndarray, shape: tuple[int, int], key: str) -> np.ndarray:
+    cells = shape[0] * shape[1]
+    if packed.dtype != np.uint8 or packed.ndim != 2 or packed.shape[1] != (cells + 7) // 8:
+        raise DataFormatError(path, f"'{key}' must be uint8 packed bits of {shape} maps")
+    bits = np.unpackbits(packed, axis=-1, count=cells)
+    return bits.reshape(len(packed), *shape).astype(bool)
+
+
+def _require(path: Path, data: dict[str, np.ndarray], key: str) -> np.ndarray:
+    if key not in data:
+        raise DataFormatError(path, f"missing array '{key}'")
+    return data[key]
+
+
+def _per_instance(path: Path, data: dict[str, np.ndarray], count: int) -> dict[str, np.ndarray]:
+    """Check and convert labels/scores/boxes and the optional per-instance arrays."""
+    out = {}
+    expected = {"labels": (count,), "scores": (count,), "boxes": (count, 7)}
+    for key in ("labels", "scores", "boxes", *_OPTIONAL_PER_INSTANCE):
+        if key not in expected and key not in data:
+            continue
+        value = _require(path, data, key)
+        if value.shape != expected.get(key, (count,)):
+            raise DataFormatError(
+                path, f"'{key}' has shape {value.shape}, expected one per instance"
+            )
+        kind = "f" if key in ("scores", "boxes") else ("b" if key == "overlap_nlz" else "iu")
+        if value.dtype.kind not in kind:
+            raise DataFormatError(path, f"'{key}' has dtype {value.dtype}")
+        out[key] = value.astype({"f": np.float64, "b": bool, "iu": np.int64}[kind])
+    planar = out["boxes"][:, [0, 1, 3, 4, 6]]  # z and dz may be NaN (heights unknown)
+    if not (np.isfinite(out["scores"]).all() and np.isfinite(planar).all()):
+        raise DataFormatError(path, "scores and boxes (except z, dz) must be finite")
+    return out
+
+
+def _grid_maps(path: Path, data: dict[str, np.ndarray], count: int) -> dict[str, np.ndarray]:
+    if "mask_shape" not in data:
+        if any(key in data for key in ("masks", "crowd", "valid")):
+            raise DataFormatError(path, "maps stored without 'mask_shape'")
+        return {}
+    shape_array = data["mask_shape"]
+    if shape_array.shape != (2,) or shape_array.dtype.kind not in "iu" or (shape_array < 1).any():
+        raise DataFormatError(path, "'mask_shape' must be two positive integers (Y, X)")
+    shape = (int(shape_array[0]), int(shape_array[1]))
+    out = {}
+    if "masks" in data:
+        out["masks"] = _unpack(path, data["masks"], shape, "masks")
+        if len(out["masks"]) != count:
+            raise DataFormatError(path, f"{len(out['masks'])} masks for {count} instances")
+    if "crowd" in data:
+        out["crowd"] = _unpack(path, data["crowd"], shape, "crowd")
+    if "valid" in data:
+        valid = _unpack(path, data["valid"], shape, "valid")
+        if len(valid) != 1:
+            raise DataFormatError(path, "'valid' must hold exactly one map")
+        out["valid"] = valid[0]
+    return out
+
+
+def read_frame(path: str | Path) -> FrameRecord:
+    """Read one frame file; any problem raises `DataFormatError` naming ``path``."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            data = {key: npz[key] for key in npz.files}
+    except (OSError, ValueError, EOFError) as err:
+        raise DataFormatError(path, f"not a readable .npz file ({err})") from None
+    if str(_require(path, data, "format")) != FORMAT:
+        raise DataFormatError(path, f"format is not '{FORMAT}'")
+    class_names = tuple(str(name) for name in _require(path, data, "class_names").reshape(-1))
+    count = len(_require(path, data, "labels").reshape(-1))
+    arrays = _per_instance(path, data, count) | _grid_maps(path, data, count)
+    if count and (arrays["labels"].min() < 0 or arrays["labels"].max() >= len(class_names)):
+        raise DataFormatError(path, f"labels must lie in [0, {len(class_names)})")
+    return FrameRecord(
+        frame_id=str(_require(path, data, "frame_id")),
+        class_names=class_names,
+        source=str(path),
+        **arrays,
+    )
+
+
+def _read_dir(directory: str | Path) -> dict[str, tuple[Path, FrameRecord]]:
+    directory = Path(directory)
+    if not directory.is_dir():
+        raise DataFormatError(directory, "not a directory")
+    frames: dict[str, tuple[Path, FrameRecord]] = {}
+    for path in sorted(directory.glob("*.npz")):
+        record = read_frame(path)
+        if record.frame_id in frames:
+            raise DataFormatError(path, f"frame_id '{record.frame_id}' appears twice")
+        frames[record.frame_id] = (path, record)
+    return frames
+
+
+def read_frames(directory: str | Path) -> dict[str, FrameRecord]:
+    """All ``*.npz`` frames of ``directory``, keyed by their ``frame_id``."""
+    return {key: record for key, (_, record) in _read_dir(directory).items()}
+
+
+def pair_frames(
+    gt_dir: str | Path, pred_dir: str | Path
+) -> tuple[list[FrameRecord], list[FrameRecord]]:
+    """Ground truth and predictions of the same frames, in the same order, checked for agreement.
+
+    Every ground-truth frame needs a prediction file (write one with zero instances for an empty
+    frame) and every prediction file a ground-truth frame: a silent gap would change the metric.
+    """
+    gt, pred = _read_dir(gt_dir), _read_dir(pred_dir)
+    if not gt:
+        raise DataFormatError(gt_dir, "no *.npz frame files")
+    for frame_id in sorted(set(gt) ^ set(pred)):
+        path, other = (
+            (pred[frame_id][0], gt_dir) if frame_id in pred else (gt[frame_id][0], pred_dir)
+        )
+        raise DataFormatError(path, f"no file with frame_id '{frame_id}' in {other}")
+    ordered = sorted(gt)
+    for frame_id in ordered:
+        (gt_path, gt_record), (pred_path, pred_record) = gt[frame_id], pred[frame_id]
+        if gt_record.class_names != pred_record.class_names:
+            raise DataFormatError(pred_path, f"class_names differ from those of {gt_path}")
+        gt_shape, pred_shape = gt_record.grid_shape, pred_record.grid_shape
+        if gt_shape is not None and pred_shape is not None and gt_shape != pred_shape:
+            raise DataFormatError(
+                pred_path, f"grid {pred_shape} differs from {gt_shape} of {gt_path}"
+            )
+    return [gt[key][1] for key in ordered], [pred[key][1] for key in ordered]
+
+
+def require_masks(frames: Sequence[FrameRecord]) -> None:
+    """Raise `DataFormatError` naming the first frame file that stores no masks."""
+    for record in frames:
+        if record.masks is None:
+            raise DataFormatError(record.source or record.frame_id, "no masks stored")
+
+
+def require_heights(frames: Sequence[FrameRecord]) -> None:
+    """Raise `DataFormatError` naming the first frame file whose boxes lack z or dz (3D mode)."""
+    for record in frames:
+        if not np.isfinite(record.boxes[:, [2, 5]]).all():
+            raise DataFormatError(record.source or record.frame_id, "boxes without z/dz (NaN)")

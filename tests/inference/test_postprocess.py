@@ -1,0 +1,138 @@
+"""Tests of the §3.5 post-processing: threshold, mask NMS, boxes with headings, footprints."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from cowin.eval.prediction_files import read_frame, write_frame
+from cowin.geometry import BevGrid, bev_corners, polygon_area, rasterize_polygon
+from cowin.inference import postprocess
+from cowin.inference.postprocess import mask_nms
+
+GRID = BevGrid(x_range=(0.0, 20.0), y_range=(-10.0, 10.0), cell_size=0.2)
+BIG = 10.0  # a logit whose sigmoid/softmax is ~1
+
+
+def _mask(box):
+    return rasterize_polygon(GRID, bev_corners(np.asarray(box, np.float64)[None])[0])
+
+
+def _mask_logits(masks):
+    logits = torch.full((len(masks), *GRID.shape), -BIG)
+    for q, mask in enumerate(masks):
+        logits[q][torch.from_numpy(mask)] = BIG
+    return logits
+
+
+def _class_logits(probabilities):
+    """Logits (Q, 2) whose softmax gives ``p`` for the one real class."""
+    p = torch.tensor(probabilities, dtype=torch.float32)
+    return torch.stack([torch.log(p), torch.log1p(-p)], dim=1)
+
+
+CAR = (8.0, 1.0, 4.5, 1.8, 0.3)
+
+
+def test_nms_removes_duplicate_and_keeps_neighbour():
+    shifted = (8.2, 1.0, 4.5, 1.8, 0.3)  # IoU with CAR well above 0.5
+    neighbour = (8.0, 4.0, 4.5, 1.8, 0.3)  # beside it, no overlap
+    masks = [_mask(CAR), _mask(shifted), _mask(neighbour)]
+    detections = postprocess(_class_logits([0.9, 0.95, 0.7]), _mask_logits(masks), GRID)
+    assert len(detections.labels) == 2
+    assert detections.scores == pytest.approx([0.95, 0.7], abs=1e-5)  # the best of the pair wins
+    assert np.array_equal(detections.masks[0], masks[1])
+    assert np.array_equal(detections.masks[1], masks[2])
+
+
+def test_mask_nms_against_brute_force(rng):
+    masks = torch.from_numpy(rng.random((12, 6, 6)) < 0.5)
+    scores = torch.from_numpy(rng.random(12)).float()
+    kept = mask_nms(masks, scores, 0.3).tolist()
+    expected = []
+    for i in np.argsort(-scores.numpy(), kind="stable"):
+        a = masks[i].numpy()
+        ious = [
+            (a & masks[j].numpy()).sum() / max((a | masks[j].numpy()).sum(), 1) for j in expected
+        ]
+        if all(iou <= 0.3 for iou in ious):
+            expected.append(int(i))
+    assert kept == expected
+
+
+def test_score_threshold_and_no_object():
+    masks = [_mask(CAR), _mask((8.0, 5.0, 4.5, 1.8, 0.0))]
+    detections = postprocess(_class_logits([0.6, 0.4]), _mask_logits(masks), GRID)
+    assert len(detections.labels) == 1
+    assert detections.scores[0] == pytest.approx(0.6, abs=1e-5)
+    strict = postprocess(_class_logits([0.6, 0.4]), _mask_logits(masks), GRID, score_threshold=0.7)
+    assert len(strict.labels) == 0
+
+
+def test_mask_score_option():
+    logits = _mask_logits([_mask(CAR)])
+    logits[logits > 0] = math.log(4.0)  # sigmoid = 0.8 inside the mask
+    plain = postprocess(_class_logits([0.9]), logits, GRID)
+    weighted = postprocess(_class_logits([0.9]), logits, GRID, mask_score=True)
+    assert plain.scores[0] == pytest.approx(0.9, abs=1e-5)
+    assert weighted.scores[0] == pytest.approx(0.9 * 0.8, abs=1e-5)
+
+
+def test_box_of_rasterised_rectangle():
+    detections = postprocess(_class_logits([0.9]), _mask_logits([_mask(CAR)]), GRID)
+    x, y, length, width, heading = detections.boxes[0]
+    cell = GRID.cell_size
+    assert math.hypot(x - CAR[0], y - CAR[1]) <= cell
+    # The cells' corners reach at most one cell diagonal past the true rectangle.
+    assert abs(length - CAR[2]) <= cell * math.sqrt(2)
+    assert abs(width - CAR[3]) <= cell * math.sqrt(2)
+    assert abs(heading - CAR[4]) <= 0.05  # symmetric mask: the +x direction is kept
+    # The hull of the cells' corners covers the cells and lies inside the enclosing rectangle.
+    hull_area = polygon_area(detections.polygons[0])
+    assert detections.masks[0].sum() * cell**2 <= hull_area <= length * width + 1e-9
+
+
+def test_heading_points_to_the_heavier_half():
+    # A trapezoid, wide at x = 6 and narrow at x = 10: its mass lies on the -x side.
+    trapezoid = np.array([[6.0, -1.0], [10.0, -0.4], [10.0, 0.4], [6.0, 1.0]])
+    mask = rasterize_polygon(GRID, trapezoid)
+    detections = postprocess(_class_logits([0.9]), _mask_logits([mask]), GRID)
+    assert math.cos(detections.boxes[0, 4]) < -0.99
+
+
+def test_box_footprint_option():
+    detections = postprocess(
+        _class_logits([0.9]), _mask_logits([_mask(CAR)]), GRID, footprint="box"
+    )
+    assert detections.polygons[0] == pytest.approx(bev_corners(detections.boxes[:1])[0])
+
+
+def test_empty_inputs():
+    detections = postprocess(torch.zeros((0, 2)), torch.zeros((0, *GRID.shape)), GRID)
+    assert detections.masks.shape == (0, *GRID.shape)
+    assert detections.boxes.shape == (0, 5)
+    assert detections.polygons == []
+    blank = postprocess(_class_logits([0.9]), torch.full((1, *GRID.shape), -BIG), GRID)
+    assert len(blank.labels) == 0  # a confident query with an empty mask has no footprint
+
+
+def test_record_round_trip(tmp_path):
+    detections = postprocess(_class_logits([0.9]), _mask_logits([_mask(CAR)]), GRID)
+    write_frame(tmp_path / "f.npz", detections.to_record("f", ("vehicle",)))
+    record = read_frame(tmp_path / "f.npz")
+    assert np.array_equal(record.masks, detections.masks)
+    assert record.boxes[:, [0, 1, 3, 4, 6]] == pytest.approx(detections.boxes)
+    assert np.isnan(record.boxes[:, [2, 5]]).all()
+
+
+@pytest.mark.gpu
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_matches_cpu():
+    masks = [_mask(CAR), _mask((8.2, 1.0, 4.5, 1.8, 0.3)), _mask((8.0, 4.0, 4.5, 1.8, 0.3))]
+    class_logits, mask_logits = _class_logits([0.9, 0.95, 0.7]), _mask_logits(masks)
+    on_cpu = postprocess(class_logits, mask_logits, GRID, mask_score=True)
+    on_gpu = postprocess(class_logits.cuda(), mask_logits.cuda(), GRID, mask_score=True)
+    assert np.array_equal(on_gpu.masks, on_cpu.masks)
+    assert on_gpu.scores == pytest.approx(on_cpu.scores, abs=1e-6)
+    assert on_gpu.boxes == pytest.approx(on_cpu.boxes)
