@@ -1,10 +1,52 @@
-"""Placeholder while the command is being built (replaced in this session)."""
+"""``cowin generate``: write a synthetic LiDAR dataset in the KITTI or SemanticKITTI layout."""
+
+import enum
+from pathlib import Path
+from typing import Annotated
+
+import typer
 
 from cowin.cli._common import user_errors
 from cowin.errors import CowinError
 
 
+class OutputFormat(enum.StrEnum):
+    kitti = "kitti"
+    semantickitti = "semantickitti"
+
+
 @user_errors
-def generate() -> None:
-    """Not built yet."""
-    raise CowinError("generate is not built yet")
+def generate(
+    format: Annotated[OutputFormat, typer.Option("--format", help="On-disk layout to write.")],
+    out: Annotated[Path, typer.Option(help="Output folder (must be empty unless --overwrite).")],
+    seed: Annotated[int, typer.Option(help="Seed: the same seed gives byte-identical files.")],
+    scenes: Annotated[
+        int | None, typer.Option(help="Scenes (KITTI frames; SemanticKITTI: sequences).")
+    ] = None,
+    sequences: Annotated[
+        int | None, typer.Option(help="SemanticKITTI sequences (default: --scenes).")
+    ] = None,
+    scans_per_sequence: Annotated[
+        int | None,
+        typer.Option(help="Scans per scene at 10 Hz (default 1 KITTI, 10 SemanticKITTI)."),
+    ] = None,
+    workers: Annotated[int, typer.Option(help="Worker processes (output identical to 1).")] = 1,
+    overwrite: Annotated[bool, typer.Option(help="Replace the layout's folders in --out.")] = False,
+) -> None:
+    """Generate a physically ray-cast synthetic street dataset (see docs/synthetic.md)."""
+    from cowin.synth.generate import GenerateJob, generate_dataset, prepare_output
+
+    kitti = format is OutputFormat.kitti
+    if kitti and sequences is not None:
+        raise CowinError("--sequences applies to --format semantickitti; use --scenes for kitti")
+    count = scenes if kitti or sequences is None else sequences
+    if count is None:
+        raise CowinError("give --scenes (or --sequences for semantickitti)")
+    scans = scans_per_sequence if scans_per_sequence is not None else (1 if kitti else 10)
+    job = GenerateJob(format=format.value, out=out, scenes=count, scans=scans, seed=seed)
+    job.check()
+    if workers < 1:
+        raise CowinError(f"--workers must be >= 1, got {workers}")
+    prepare_output(out, job.format, overwrite)
+    written = generate_dataset(job, workers=workers)
+    typer.echo(f"wrote {written} scans to {out}")

@@ -1,0 +1,99 @@
+"""Speed and memory of the synthetic LiDAR (issue 3, item 8): a benchmark, not a test.
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_synth.py --scans 200 [--out DIR]
+
+Streams ``--scans`` scans of one SemanticKITTI sequence to disk in this process (one core) and
+prints: scans/s and rays/s of the ray cast alone and of the whole pipeline (scene, cast, noise,
+ground truth, files), points per scan, and the resident memory (VmRSS) every tenth of the run,
+so the trend shows whether memory grows with the number of scans. Goal: >= 5 scans of 120k
+points per second per core, peak RSS < 1 GB for 10,000 scans.
+"""
+
+import argparse
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def rss_mb() -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return float("nan")
+
+
+def report(name: str, scans: int, wall: float, cpu: float, points: float) -> None:
+    """Per wall second and per CPU second of this process (= per core: the run is single-threaded,
+    and CPU time stays honest on a machine shared with other jobs)."""
+    rays = 64 * 2048 * scans
+    print(
+        f"{name:<9}: {scans / wall:5.2f} scans/s wall, {scans / cpu:5.2f} scans/s per CPU-s "
+        f"({rays / cpu / 1e3:4.0f}k rays/CPU-s), {points:7.0f} points/scan, {scans} scans"
+    )
+
+
+def bench_cast(scans: int) -> None:
+    """The ray cast and sensor model alone, on the poses of one sequence."""
+    from cowin.synth.sensor import LidarConfig, scan
+    from cowin.synth.world import build_scene
+
+    config = LidarConfig()
+    grid = config.grid()
+    scene = build_scene(np.random.default_rng(0), 0.1 * scans)
+    rng = np.random.default_rng(1)
+    points = 0
+    start, cpu = time.perf_counter(), time.process_time()
+    for k in range(scans):
+        t = 0.1 * k
+        pose = scene.ego_pose(t)
+        solids = scene.solids_at(t, near=pose[:2, 3], radius=config.max_range + 5.0)
+        points += len(scan(config, solids, scene.ground, pose, rng, grid=grid).points)
+    report(
+        "cast only", scans, time.perf_counter() - start, time.process_time() - cpu, points / scans
+    )
+
+
+def bench_pipeline(scans: int, out: Path) -> None:
+    from cowin.synth.generate import GenerateJob, write_scene
+
+    job = GenerateJob(format="semantickitti", out=out, scenes=1, scans=scans, seed=0)
+    marks: list[tuple[int, float]] = []
+    count = [0]
+
+    def on_scan() -> None:
+        count[0] += 1
+        if count[0] % max(scans // 10, 1) == 0:
+            marks.append((count[0], rss_mb()))
+
+    start, cpu = time.perf_counter(), time.process_time()
+    write_scene(job, 0, on_scan=on_scan)
+    elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
+    files = sorted((out / "sequences" / "00" / "velodyne").glob("*.bin"))
+    report("pipeline", scans, elapsed, cpu, sum(p.stat().st_size for p in files) / 16 / len(files))
+    print("RSS trend (scans: MB): " + ", ".join(f"{n}: {mb:.0f}" for n, mb in marks))
+    print(f"peak RSS  : {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
+    )
+    parser.add_argument("--scans", type=int, default=100)
+    parser.add_argument(
+        "--out", type=Path, default=None, help="where to write (default: a temp dir)"
+    )
+    args = parser.parse_args()
+    bench_cast(min(args.scans, 30))
+    if args.out is not None:
+        args.out.mkdir(parents=True, exist_ok=True)
+        bench_pipeline(args.scans, args.out)
+        return
+    with tempfile.TemporaryDirectory() as tmp:
+        bench_pipeline(args.scans, Path(tmp))
+
+
+if __name__ == "__main__":
+    main()

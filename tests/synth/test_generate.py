@@ -1,0 +1,230 @@
+"""Scenes, sequences, writers (round trips through the loaders), determinism and the CLI."""
+
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from cowin.cli import app
+from cowin.conventions import split_semantickitti_label
+from cowin.data.kitti import load_kitti_frame
+from cowin.data.semantickitti import read_poses
+from cowin.data.semantickitti_io import read_calib, read_label_file
+from cowin.geometry import points_in_box
+from cowin.synth.generate import GenerateJob, generate_dataset, prepare_output
+from cowin.synth.sensor import LidarConfig
+from cowin.synth.sequence import SynthConfig, generate_sequence
+from cowin.synth.shapes import SEMANTIC_MOVING
+from cowin.synth.writers import SemanticKittiWriter, kitti_objects, write_kitti_scan
+
+SMALL = SynthConfig(lidar=LidarConfig(num_columns=384))
+
+
+def files_of(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+def test_scan_labels_and_instances_are_consistent() -> None:
+    scan = next(generate_sequence(7, 0, 1, SMALL))
+    frame = scan.frame
+    semantic, instance = split_semantickitti_label(scan.labels)
+    assert len(scan.labels) == len(frame.points) > 10_000
+    assert {40, 48}.issubset(set(semantic.tolist()))  # road and sidewalk
+    for inst in frame.instances:
+        ids = np.unique(instance[inst.point_indices])
+        assert ids.tolist() in ([], [int(inst.track_id)])
+        assert inst.occlusion in (0, 1, 2, 3)
+        if inst.num_points:
+            # Every point of an object lies in (or, by the 2 cm range noise, next to) its box.
+            grown = inst.box.copy()
+            grown[3:6] += 0.2
+            assert points_in_box(frame.points[inst.point_indices], grown).all()
+    things = instance > 0
+    assert np.all(np.isin(semantic[~things], [40, 44, 48, 50, 51, 70, 71, 72, 80]))
+
+
+def test_moving_vehicles_move_and_static_ones_stay() -> None:
+    scans = list(generate_sequence(11, 0, 3, SMALL))
+    moves = [np.linalg.norm(b.pose[:3, 3] - a.pose[:3, 3]) for a, b in itertools.pairwise(scans)]
+    assert np.allclose(moves, moves[0])  # constant ego speed at 10 Hz
+    _, instance = split_semantickitti_label(scans[0].labels)
+    semantic, _ = split_semantickitti_label(scans[0].labels)
+    moving = set(instance[np.isin(semantic, list(SEMANTIC_MOVING.values()))].tolist())
+    seen = set(instance[instance > 0].tolist())
+
+    def world_centres(scan):  # track id -> box centre in the world frame
+        pose = scan.pose
+        return {i.track_id: pose[:3, :3] @ i.box[:3] + pose[:3, 3] for i in scan.frame.instances}
+
+    first, last = world_centres(scans[0]), world_centres(scans[-1])
+    checked = 0
+    for track, centre in first.items():
+        if track in last and int(track) in seen:
+            checked += 1
+            shift = np.linalg.norm(last[track][:2] - centre[:2])
+            assert (shift > 0.05) == (int(track) in moving)
+    assert checked > 5 and len(moving) > 0
+
+
+def test_kitti_round_trip_through_the_loader(tmp_path: Path) -> None:
+    scan = next(generate_sequence(3, 0, 1, SMALL))
+    write_kitti_scan(tmp_path, "000000", scan)
+    loaded = load_kitti_frame(tmp_path, "000000")
+    np.testing.assert_array_equal(loaded.points, scan.frame.points)
+    expected = kitti_objects(scan)
+    assert len(loaded.instances) == len(expected) > 0
+    truth = {i.class_name + str(np.round(i.box[:2], 1)): i for i in scan.frame.instances}
+    for inst in loaded.instances:
+        original = truth[inst.class_name + str(np.round(inst.box[:2], 1))]
+        np.testing.assert_allclose(inst.box[:6], original.box[:6], atol=0.011)  # 2 decimals
+        assert abs(math.remainder(inst.box[6] - original.box[6], 2 * math.pi)) < 0.011
+        assert inst.occlusion == original.occlusion
+        assert abs(inst.truncation - original.truncation) <= 0.005
+
+
+def test_semantickitti_round_trip(tmp_path: Path) -> None:
+    scans = list(generate_sequence(4, 0, 3, SMALL, sequence="00"))
+    writer = SemanticKittiWriter(tmp_path, "00")
+    for scan in scans:
+        writer.add(scan)
+    writer.close()
+    folder = tmp_path / "sequences" / "00"
+    for k, scan in enumerate(scans):
+        labels = read_label_file(folder / "labels" / f"{k:06d}.label", len(scan.frame.points))
+        np.testing.assert_array_equal(labels, scan.labels)
+    # LiDAR poses from the camera poses and Tr (formats.md §2.5) equal the generator's.
+    tr = read_calib(folder / "calib.txt")["Tr"]
+    camera = read_poses(folder / "poses.txt")
+    lidar = np.linalg.inv(tr)[None] @ camera @ tr[None]
+    expected = np.linalg.inv(scans[0].pose)[None] @ np.stack([s.pose for s in scans])
+    np.testing.assert_allclose(lidar, expected, atol=1e-9)
+
+
+def test_same_seed_same_bytes_any_workers(tmp_path: Path) -> None:
+    outs = {}
+    for name, seed, workers in (("a", 5, 1), ("b", 5, 2), ("c", 6, 1)):
+        out = tmp_path / name
+        job = GenerateJob(format="kitti", out=out, scenes=2, scans=1, seed=seed, config=SMALL)
+        prepare_output(out, "kitti", overwrite=False)
+        assert generate_dataset(job, workers=workers, progress=False) == 2
+        outs[name] = files_of(out)
+    assert outs["a"] == outs["b"]
+    assert outs["a"].keys() == outs["c"].keys()
+    assert outs["a"]["training/velodyne/000000.bin"] != outs["c"]["training/velodyne/000000.bin"]
+
+
+def test_cli_generate_semantickitti_and_refusals(tmp_path: Path) -> None:
+    runner = CliRunner()
+    out = tmp_path / "sk"
+    args = [
+        "generate",
+        "--format",
+        "semantickitti",
+        "--out",
+        str(out),
+        "--sequences",
+        "1",
+        "--scans-per-sequence",
+        "1",
+        "--seed",
+        "1",
+    ]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    folder = out / "sequences" / "00"
+    assert len(list((folder / "velodyne").glob("*.bin"))) == 1
+    assert len(read_poses(folder / "poses.txt")) == 1
+    refused = runner.invoke(app, args)
+    assert refused.exit_code == 2 and "not empty" in refused.output
+    assert runner.invoke(app, [*args, "--overwrite"]).exit_code == 0
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ["--format", "kitti", "--scenes", "0"],
+        ["--format", "kitti", "--scenes", "1", "--workers", "0"],
+        ["--format", "kitti", "--scenes", "1", "--sequences", "2"],
+        ["--format", "semantickitti", "--sequences", "101"],
+        ["--format", "kitti"],
+        ["--format", "lidar", "--scenes", "1"],
+        ["--format", "kitti", "--scenes", "two"],
+    ],
+)
+def test_cli_bad_arguments_exit_2(tmp_path: Path, extra: list[str]) -> None:
+    result = CliRunner().invoke(
+        app, ["generate", "--out", str(tmp_path / "o"), "--seed", "0", *extra]
+    )
+    assert result.exit_code == 2
+    assert "Traceback" not in result.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_cli_refuses_a_file_as_output(tmp_path: Path) -> None:
+    target = tmp_path / "file"
+    target.write_text("x")
+    result = CliRunner().invoke(
+        app, ["generate", "--format", "kitti", "--out", str(target), "--scenes", "1", "--seed", "0"]
+    )
+    assert result.exit_code == 2 and "not a folder" in result.output
+
+
+def test_vehicle_points_lie_on_visible_unoccluded_surfaces() -> None:
+    """Noise-free scan: each vehicle point is on a face of one of its boxes that faces the sensor,
+    and no box of the world crosses the ray before it (brute force over every box)."""
+    from cowin.synth.primitives import BOX
+    from cowin.synth.sequence import scene_seeds
+    from cowin.synth.world import build_scene
+
+    config = SynthConfig(lidar=LidarConfig(num_columns=384, range_noise=0.0, scatter_depth=1e-9))
+    scan = next(generate_sequence(21, 0, 1, config))
+    layout_seed, _ = scene_seeds(21, 0, 1)
+    scene = build_scene(np.random.default_rng(layout_seed), 0.0, config.world)
+    solids = scene.solids_at(0.0)
+    origin = scan.pose[:3, 3]
+    _, instance = split_semantickitti_label(scan.labels)
+    vehicle = np.array(
+        [
+            scene.actors.class_names[i - 1] in ("Car", "Van", "Truck") if i else False
+            for i in instance
+        ]
+    )
+    picked = np.flatnonzero(vehicle)[:: max(1, vehicle.sum() // 500)]
+    world = scan.frame.points[picked, :3].astype(np.float64) @ scan.pose[:3, :3].T + origin
+    boxes = np.flatnonzero(solids.kind == BOX)
+    cos, sin = np.cos(solids.yaw[boxes]), np.sin(solids.yaw[boxes])
+
+    def local(v: np.ndarray, translate: bool) -> np.ndarray:  # (P, 3) -> (P, B, 3)
+        d = v[:, None, :] - (
+            solids.centre[boxes][None] if translate else np.zeros((1, len(boxes), 3))
+        )
+        return np.stack(
+            [cos * d[..., 0] + sin * d[..., 1], -sin * d[..., 0] + cos * d[..., 1], d[..., 2]],
+            axis=-1,
+        )
+
+    half = solids.half[boxes][None]
+    p_local = local(world, True)
+    on_surface = (np.abs(p_local) <= half + 1e-3).all(-1) & np.isclose(
+        np.abs(p_local), half, atol=1e-3
+    ).any(-1)
+    own = solids.object_id[boxes][None] == (instance[picked] - 1)[:, None]
+    assert np.all((on_surface & own).any(axis=1))
+    # First hit: along each ray, no box is entered before the point.
+    direction = world - origin
+    rng_to_point = np.linalg.norm(direction, axis=1)
+    o_local = local(np.broadcast_to(origin, world.shape), True)
+    d_local = local(direction / rng_to_point[:, None], False)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (-half - o_local) / d_local, (half - o_local) / d_local
+    near, far = np.minimum(t1, t2).max(-1), np.maximum(t1, t2).min(-1)
+    blocked = (near <= far) & (near > 0) & (near < rng_to_point[:, None] - 1e-3)
+    assert not blocked.any()
+    # Partly seen vehicles exist: some are occluded (KITTI level >= 1) yet have points.
+    levels = [i.occlusion for i in scan.frame.instances if i.num_points and i.class_name == "Car"]
+    assert any(level >= 1 for level in levels) and any(level == 0 for level in levels)
