@@ -1,0 +1,192 @@
+"""CPU latency and peak memory of Co-Win and of the PointPillars + ResNet-50 baseline (issue 4).
+
+One real-sized scan (KITTI ``000008.bin`` when the genuine samples are present, else a synthetic
+120k-point ring pattern), batch 1, ``torch.set_num_threads(2)``, eval mode, no grad. For each
+precision (fp32, bf16 autocast), one child process times both models, interleaved round by round
+(so that both see the same load): in each of ``--repeats`` rounds, each component (encoder,
+backbone, pixel decoder, whole decoder, fed with the previous stage's real output) and the whole
+model once, after a warm-up; the best round counts, not the median, because the 2-core machine is
+shared and other load only ever adds time (the load average is printed). Peak memory comes from a
+separate child per model and precision that runs one forward (``ru_maxrss``: the Python + torch
+import included).
+
+    python benchmarks/bench_model.py [--config configs/kitti.yaml] [--repeats 3] [--no-bf16]
+
+Targets (issue 4): Co-Win fp32 <= 0.75 s per scan, no slower than the baseline, peak RSS < 3 GB.
+"""
+
+import argparse
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+SCAN = REPO.parent / "shared" / "data" / "real" / "kitti" / "training" / "velodyne" / "000008.bin"
+BASELINE = ["encoder=pillars", "backbone=resnet50", "decoder.use_ggit=false"]
+
+
+def ring_scan(count: int = 120_000):
+    """A LiDAR-like synthetic scan: 64 beams, ground rings below the horizon, returns above."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    beams, columns = 64, math.ceil(count / 64)
+    elevation = np.deg2rad(np.linspace(-24.8, 2.0, beams))[:, None]
+    azimuth = np.linspace(-np.pi, np.pi, columns, endpoint=False)[None, :]
+    ground = 1.73 / np.maximum(np.tan(-elevation), 1e-3)  # range where a beam meets the ground
+    rng_m = np.where(elevation < -0.02, np.minimum(ground, 80.0), rng.uniform(5, 70, (beams, 1)))
+    rng_m = rng_m * (1.0 + 0.01 * rng.standard_normal((beams, columns)))
+    x = rng_m * np.cos(elevation) * np.cos(azimuth)
+    y = rng_m * np.cos(elevation) * np.sin(azimuth)
+    z = rng_m * np.sin(elevation)
+    points = np.stack([x, y, z, rng.uniform(0, 1, x.shape)], -1).reshape(-1, 4)[:count]
+    return points.astype(np.float32)
+
+
+def load_scan():
+    from cowin.data.pointfile import read_bin_points
+
+    if SCAN.is_file():
+        return read_bin_points(SCAN), str(SCAN.name)
+    return ring_scan(), "synthetic ring pattern"
+
+
+def build(config: str, overrides: list[str]):
+    import torch
+
+    from cowin.config import load
+    from cowin.model import ModelConfig, build_model
+
+    torch.manual_seed(0)
+    return build_model(load(ModelConfig, config, overrides)).eval()
+
+
+def stage_calls(model, points) -> dict:
+    """Each component fed with the previous one's real output, and the whole model."""
+    enc = model.encoder(points)
+    feats = model.backbone(enc.bev, enc.ggit)
+    return {
+        "encoder_s": lambda: model.encoder(points),
+        "backbone_s": lambda: model.backbone(enc.bev, enc.ggit),
+        "pixel_decoder_s": lambda: model.decoder.pixel_decoder(feats, enc.bev),
+        "decoder_s": lambda: model.decoder(feats, enc.bev, enc.ggit),
+        "model_s": lambda: model(points),
+    }
+
+
+def autocast(bf16: bool):
+    import contextlib
+
+    import torch
+
+    return torch.autocast("cpu", dtype=torch.bfloat16) if bf16 else contextlib.nullcontext()
+
+
+def measure_times(config: str, overrides: list[str], bf16: bool, repeats: int) -> dict:
+    """Both models in one process, interleaved round by round; best of ``repeats`` per entry."""
+    import torch
+
+    from cowin.structures import PointBatch
+
+    torch.set_num_threads(2)
+    scan, source = load_scan()
+    points = PointBatch.from_list([torch.from_numpy(scan)])
+    models = {"cowin": build(config, overrides), "baseline": build(config, overrides + BASELINE)}
+    best: dict[str, dict[str, float]] = {name: {} for name in models}
+    with torch.no_grad(), autocast(bf16):
+        calls = {name: stage_calls(model, points) for name, model in models.items()}
+        for stages in calls.values():  # warm-up
+            for call in stages.values():
+                call()
+        for _ in range(repeats):
+            for name, stages in calls.items():
+                for key, call in stages.items():
+                    start = time.perf_counter()
+                    call()
+                    elapsed = time.perf_counter() - start
+                    best[name][key] = min(best[name].get(key, math.inf), elapsed)
+    for name, model in models.items():
+        best[name]["params"] = sum(p.numel() for p in model.parameters())
+    return {"source": source, "points": int(scan.shape[0]), "times": best}
+
+
+def measure_memory(config: str, overrides: list[str], bf16: bool) -> dict:
+    """Peak RSS of one process that builds one model and runs one forward."""
+    import torch
+
+    from cowin.structures import PointBatch
+
+    torch.set_num_threads(2)
+    scan, _ = load_scan()
+    model = build(config, overrides)
+    with torch.no_grad(), autocast(bf16):
+        preds = model(PointBatch.from_list([torch.from_numpy(scan)]))
+    return {
+        "masks": list(preds.mask_logits.shape),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def run_child(args: list[str]) -> dict:
+    cmd = [sys.executable, __file__, "--child", *args]
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if done.returncode:
+        raise SystemExit(f"child run failed:\n{done.stderr}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
+
+
+def report(rows: dict[str, dict], timing: dict) -> None:
+    print(f"load average (1, 5, 15 min) after the runs: {os.getloadavg()}")
+    first = next(iter(rows.values()))
+    print(
+        f"scan: {timing['source']}, {timing['points']} points; masks {first['masks']}; "
+        "batch 1, 2 threads; best of the rounds, seconds"
+    )
+    keys = ["encoder_s", "backbone_s", "pixel_decoder_s", "decoder_s", "model_s", "peak_rss_mb"]
+    print(f"{'run':<16}{'params':>12}" + "".join(f"{k:>16}" for k in keys))
+    for name, row in rows.items():
+        print(f"{name:<16}{row['params']:>12,}" + "".join(f"{row[k]:>16.3f}" for k in keys))
+    cowin, base = rows["cowin fp32"], rows["baseline fp32"]
+    print(f"Co-Win / baseline (fp32 whole forward): {cowin['model_s'] / base['model_s']:.2f}")
+    for name in ("cowin", "baseline"):
+        if f"{name} bf16" in rows:
+            ratio = rows[f"{name} fp32"]["model_s"] / rows[f"{name} bf16"]["model_s"]
+            print(f"{name}: fp32 / bf16 autocast whole forward: {ratio:.2f}")
+    ok = cowin["model_s"] <= 0.75, cowin["model_s"] <= base["model_s"], cowin["peak_rss_mb"] < 3072
+    print(f"targets: <= 0.75 s {ok[0]}, no slower than baseline {ok[1]}, peak < 3 GB {ok[2]}")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--config", default=str(REPO / "configs" / "kitti.yaml"))
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--no-bf16", action="store_true", help="skip the bf16 autocast runs")
+    parser.add_argument("--child", choices=["times", "memory"], help=argparse.SUPPRESS)
+    parser.add_argument("--bf16", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--set", action="append", default=[], help="extra override key=value")
+    args = parser.parse_args()
+    if args.child == "times":
+        print(json.dumps(measure_times(args.config, args.set, args.bf16, args.repeats)))
+        return
+    if args.child == "memory":
+        print(json.dumps(measure_memory(args.config, args.set, args.bf16)))
+        return
+    common = ["--config", args.config, "--repeats", str(args.repeats)]
+    common += [f"--set={o}" for o in args.set]
+    rows, timing = {}, None
+    for bf16 in [False] if args.no_bf16 else [False, True]:
+        flag, label = ["--bf16"] * bf16, "bf16" if bf16 else "fp32"
+        timing = run_child(["times", *common, *flag])
+        for name, extra in (("cowin", []), ("baseline", BASELINE)):
+            memory = run_child(["memory", *common, *flag, *[f"--set={o}" for o in extra]])
+            rows[f"{name} {label}"] = {**timing["times"][name], **memory}
+    report(rows, timing)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,57 @@
+"""The prediction heads run after every decoder layer (§3.3, "Mask Prediction Mechanism").
+
+``c_i = ClassificationHead(q_i)`` gives K + 1 logits (index K = no object); ``m_i =
+MaskEmbeddingHead(q_i)`` a ``mask_dim`` embedding, and the mask logits are its dot product with the
+per-pixel features: ``M_i = sigma(m_i . PixelFeatures)``. The sigmoid is left to the loss and to
+inference; the heads return logits. Both heads are shared by all layers (Mask2Former).
+"""
+
+import torch.nn.functional as F
+from einops import einsum
+from jaxtyping import Bool, Float
+from torch import Tensor, nn
+
+
+class MaskHeads(nn.Module):
+    """Final LN, class head and 3-layer mask-embedding MLP."""
+
+    def __init__(self, dim: int, mask_dim: int, num_classes: int) -> None:
+        super().__init__()
+        self.norm = nn.LayerNorm(dim)
+        self.class_head = nn.Linear(dim, num_classes + 1)
+        self.mask_embed = nn.Sequential(
+            nn.Linear(dim, dim),
+            nn.ReLU(inplace=True),
+            nn.Linear(dim, dim),
+            nn.ReLU(inplace=True),
+            nn.Linear(dim, mask_dim),
+        )
+
+    def forward(
+        self, queries: Float[Tensor, "B Q C"]
+    ) -> tuple[Float[Tensor, "B Q K1"], Float[Tensor, "B Q _E"]]:
+        """Class logits and mask embeddings (``mask_dim`` wide) of the queries."""
+        normed = self.norm(queries)
+        return self.class_head(normed), self.mask_embed(normed)
+
+
+def mask_logits(
+    embedding: Float[Tensor, "B Q C"], pixel: Float[Tensor, "B C Y X"]
+) -> Float[Tensor, "B Q Y X"]:
+    """``m_i . PixelFeatures`` at every cell: one batched matrix product (B, Q, C) x (B, C, Y*X)."""
+    return einsum(embedding, pixel, "b q c, b c y x -> b q y x")
+
+
+def attention_keep(
+    embedding: Float[Tensor, "B Q C"], pixel: Float[Tensor, "B C Y X"], shape: tuple[int, int]
+) -> Bool[Tensor, "B Q _S"]:
+    """Mask2Former's masked-attention set at a memory level of ``shape`` (Y_l, X_l), flattened.
+
+    The mask is linear in the pixel features, so area-pooling the features to the level and then
+    taking the dot product equals area-downsampling the full-resolution logits, at 1 / stride^2 of
+    the cost (Mask2Former interpolates the logits bilinearly instead). A query whose set is empty
+    attends everywhere (Mask2Former), which also keeps the softmax finite.
+    """
+    pooled = F.adaptive_avg_pool2d(pixel, shape)
+    keep = mask_logits(embedding, pooled).flatten(2) >= 0  # sigmoid >= 0.5
+    return keep | ~keep.any(dim=-1, keepdim=True)

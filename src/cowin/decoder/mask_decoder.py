@@ -1,0 +1,175 @@
+# ruff: noqa: N806  (STYLE.md 3.2: single capitals are dimension sizes from the glossary)
+"""The mask decoder of Co-Win (§3.3): pixel decoder, N learnable queries, heads after every layer.
+
+In: the backbone's levels F1..F4, the encoder's BEV map ``(B, C, Y, X)`` and (AFN) the GGIT
+tokens ``(B, T, C2)``. Out: `Predictions` with ``class_logits (B, Q, K+1)`` and ``mask_logits
+(B, Q, Y, X)`` at the BEV map's resolution from the last layer, and ``aux`` holding one
+`Predictions` per earlier layer for deep supervision (Mask2Former); in eval mode ``aux`` stays
+empty unless ``aux_in_eval`` (each aux mask product at 400 x 400 x 100 queries: 2 GFLOP, 64 MB).
+
+Size choices (defaults; every one is a config field): 100 queries and a 256-wide decoder with 8
+heads as the brief and Mask2Former; the pixel decoder's deformable encoder is 128 wide (8 heads,
+4 points, 3 levels at strides 8, 16, 32: see pixel_decoder.py): 256 wide with a 1024 FFN would
+cost four times the FLOPs of 128/512 on every one of its tokens; the per-pixel embedding
+``mask_dim`` is 64, so each mask product at 400 x 400 with 100 queries is 2 GFLOP (128 would double
+it, and the full-resolution FPN step with it).
+"""
+
+from dataclasses import dataclass
+
+import torch
+from jaxtyping import Float
+from torch import Tensor, nn
+
+from cowin.decoder.heads import MaskHeads, attention_keep, mask_logits
+from cowin.decoder.pixel_decoder import PixelDecoder, flatten_map, sine_position, split_levels
+from cowin.decoder.transformer import DecoderLayer
+from cowin.errors import ConfigError
+from cowin.structures import FeatureSpec, Predictions
+
+
+@dataclass(frozen=True, kw_only=True)
+class DecoderConfig:
+    """The mask decoder's sizes (§3.3)."""
+
+    num_queries: int = 100
+    hidden_dim: int = 256
+    heads: int = 8
+    ffn_dim: int = 2048
+    layers: int = 6  # a multiple of the memory levels: every memory level is visited equally often
+    masked_attention: bool = False  # Mask2Former's option; the paper writes plain cross-attention
+    use_ggit: bool = True  # GGIT cross-attention in every layer (when the encoder provides tokens)
+    pixel_dim: int = 128
+    pixel_heads: int = 8
+    pixel_points: int = 4
+    pixel_layers: int = 4
+    pixel_ffn_dim: int = 512
+    deform_strides: tuple[int, ...] = (8, 16, 32)  # the deformable levels (pixel_decoder.py)
+    mask_dim: int = 64
+    aux_in_eval: bool = False  # aux masks only feed deep supervision: skipped in eval mode
+
+    @property
+    def memory_levels(self) -> int:
+        """Number of memory levels (= deformable levels), visited round-robin by the layers."""
+        return len(self.deform_strides)
+
+
+def check_decoder_config(cfg: DecoderConfig, strides: list[int]) -> None:
+    """Reject impossible sizes before anything is built (``strides``: the backbone levels')."""
+    positive = (
+        "num_queries",
+        "hidden_dim",
+        "heads",
+        "ffn_dim",
+        "layers",
+        "pixel_dim",
+        "pixel_heads",
+        "pixel_points",
+        "pixel_layers",
+        "pixel_ffn_dim",
+        "mask_dim",
+    )
+    for name in positive:
+        if getattr(cfg, name) < 1:
+            raise ConfigError(f"decoder.{name} must be >= 1, got {getattr(cfg, name)}")
+    if cfg.hidden_dim % cfg.heads:
+        raise ConfigError(
+            f"decoder.hidden_dim {cfg.hidden_dim} is not divisible by heads {cfg.heads}"
+        )
+    if cfg.pixel_dim % cfg.pixel_heads:
+        raise ConfigError(
+            f"decoder.pixel_dim {cfg.pixel_dim} is not divisible by pixel_heads {cfg.pixel_heads}"
+        )
+    if not cfg.deform_strides:
+        raise ConfigError("decoder.deform_strides must name at least one level")
+    try:
+        split_levels(strides, cfg.deform_strides)
+    except ValueError as err:
+        raise ConfigError(f"decoder.{err}") from None
+    if cfg.layers % cfg.memory_levels:
+        raise ConfigError(
+            f"decoder.layers {cfg.layers} is not a multiple of the "
+            f"{cfg.memory_levels} memory levels"
+        )
+
+
+class MaskDecoder(nn.Module):
+    """Pixel decoder + transformer decoder + heads: features -> `Predictions` (§3.3)."""
+
+    def __init__(
+        self,
+        cfg: DecoderConfig,
+        feature_specs: tuple[FeatureSpec, ...],
+        bev_channels: int,
+        ggit_dim: int | None,
+        num_classes: int,
+    ) -> None:
+        super().__init__()
+        check_decoder_config(cfg, [spec.stride for spec in feature_specs])
+        self.cfg = cfg
+        self.pixel_decoder = PixelDecoder(
+            feature_specs,
+            bev_channels,
+            dim=cfg.pixel_dim,
+            mask_dim=cfg.mask_dim,
+            deform_strides=cfg.deform_strides,
+            heads=cfg.pixel_heads,
+            points=cfg.pixel_points,
+            layers=cfg.pixel_layers,
+            ffn_dim=cfg.pixel_ffn_dim,
+        )
+        self.memory_proj = nn.ModuleList(
+            nn.Identity()
+            if cfg.pixel_dim == cfg.hidden_dim
+            else nn.Linear(cfg.pixel_dim, cfg.hidden_dim)
+            for _ in range(cfg.memory_levels)
+        )
+        self.level_embed = nn.Parameter(torch.randn(cfg.memory_levels, cfg.hidden_dim) * 0.02)
+        self.query_feat = nn.Parameter(torch.randn(cfg.num_queries, cfg.hidden_dim) * 0.02)
+        self.query_pos = nn.Parameter(torch.randn(cfg.num_queries, cfg.hidden_dim) * 0.02)
+        layer_ggit_dim = ggit_dim if cfg.use_ggit else None
+        self.layers = nn.ModuleList(
+            DecoderLayer(cfg.hidden_dim, cfg.heads, cfg.ffn_dim, layer_ggit_dim)
+            for _ in range(cfg.layers)
+        )
+        self.heads = MaskHeads(cfg.hidden_dim, cfg.mask_dim, num_classes)
+
+    def memory_tokens(
+        self, maps: list[Float[Tensor, "B _C _Y _X"]]
+    ) -> tuple[list[Float[Tensor, "B _S C"]], list[Float[Tensor, "1 _S C"]]]:
+        """Flatten and project each memory level; its keys' position = sine + level embedding."""
+        tokens = [proj(flatten_map(m)) for proj, m in zip(self.memory_proj, maps, strict=True)]
+        pos = [
+            (
+                sine_position(m.shape[-2:], self.cfg.hidden_dim, m.device, t.dtype)
+                + self.level_embed[i].to(t.dtype)
+            )[None]
+            for i, (m, t) in enumerate(zip(maps, tokens, strict=True))
+        ]
+        return tokens, pos
+
+    def forward(
+        self,
+        features: list[Float[Tensor, "B _C _Y _X"]],
+        bev: Float[Tensor, "B C Y X"],
+        ggit: Float[Tensor, "B T C2"] | None,
+    ) -> Predictions:
+        memory_maps, pixel = self.pixel_decoder(features, bev)  # coarsest first; (B, E, Y, X)
+        memory, memory_pos = self.memory_tokens(memory_maps)
+        shapes = [(m.shape[-2], m.shape[-1]) for m in memory_maps]
+        B, L = bev.shape[0], len(memory)
+        queries = self.query_feat[None].expand(B, -1, -1)  # (B, Q, C)
+        query_pos = self.query_pos[None]
+        keep = None
+        if self.cfg.masked_attention:  # the first layer's mask comes from the initial queries
+            keep = attention_keep(self.heads(queries)[1], pixel, shapes[0])
+        aux = []
+        for i, layer in enumerate(self.layers):
+            queries = layer(queries, query_pos, memory[i % L], memory_pos[i % L], ggit, keep)
+            last = i + 1 == len(self.layers)
+            class_logits, embedding = self.heads(queries)
+            if not last and (self.training or self.cfg.aux_in_eval):
+                aux.append(Predictions(class_logits, mask_logits(embedding, pixel)))
+            if self.cfg.masked_attention and not last:
+                keep = attention_keep(embedding, pixel, shapes[(i + 1) % L])
+        return Predictions(class_logits, mask_logits(embedding, pixel), aux=aux)

@@ -1,0 +1,106 @@
+# ruff: noqa: N806  (STYLE.md 3.2: single capitals are dimension sizes from the glossary)
+"""The Co-Win network wired end to end (§3, Fig. 2): the one place where the stages meet.
+
+    points (N, 4) -> encoder   -> BEV map (B, C, Y, X) [+ GGIT (B, T, C2)]   AFN §3.1 | PointPillars
+                  -> backbone  -> F1..F4, strides 2, 4, 8, 16                SPCN §3.2 | ResNet-50
+                  -> decoder   -> Predictions: (B, Q, K+1) logits, (B, Q, Y, X) mask logits  §3.3
+
+Every stage is switchable by config for the ablation of §4.4 (baseline = PointPillars + ResNet-50
++ the same decoder). `build_model` validates the whole config (`check_model_config`) before it
+builds any module, so an impossible value costs no allocation.
+"""
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from torch import nn
+
+from cowin.backbone.resnet import ResNet50Backbone, ResNet50Config
+from cowin.backbone.spcn import SpcnBackbone, SpcnConfig, validate_spcn
+from cowin.decoder import DecoderConfig, MaskDecoder
+from cowin.decoder.mask_decoder import check_decoder_config
+from cowin.encoder.afn import AfnConfig, AfnEncoder
+from cowin.encoder.pillars import PillarsConfig, PointPillarsEncoder
+from cowin.errors import ConfigError
+from cowin.structures import PointBatch, Predictions
+
+BACKBONE_STRIDES = (2, 4, 8, 16)  # both backbones' F1..F4
+
+
+@dataclass(frozen=True, kw_only=True)
+class ModelConfig:
+    """The whole network: which encoder and backbone, and every stage's own config."""
+
+    encoder: Literal["afn", "pillars"] = "afn"
+    backbone: Literal["spcn", "resnet50"] = "spcn"
+    num_classes: int = 1  # K: "vehicle" (§4); logits have K + 1 entries (no object last)
+    afn: AfnConfig = field(default_factory=AfnConfig)
+    pillars: PillarsConfig = field(default_factory=PillarsConfig)
+    spcn: SpcnConfig = field(default_factory=SpcnConfig)
+    resnet50: ResNet50Config = field(default_factory=ResNet50Config)
+    decoder: DecoderConfig = field(default_factory=DecoderConfig)
+
+    @property
+    def bev_shape(self) -> tuple[int, int]:
+        """``(Y, X)`` cells of the encoder's BEV map (and of the predicted masks)."""
+        if self.encoder == "afn":
+            return self.afn.grid_shape[1:]
+        return self.pillars.bev_shape
+
+    @property
+    def ggit_dim(self) -> int | None:
+        """Width of the GGIT tokens, or None when the encoder makes none."""
+        return self.afn.ggit_dim if self.encoder == "afn" and self.afn.use_ggit else None
+
+
+def check_model_config(cfg: ModelConfig) -> None:
+    """Raise `ConfigError` for any impossible combination, before anything is built."""
+    if cfg.num_classes < 1:
+        raise ConfigError(f"num_classes must be >= 1, got {cfg.num_classes}")
+    Y, X = cfg.bev_shape
+    if min(Y, X) < max(BACKBONE_STRIDES):
+        raise ConfigError(
+            f"the {Y} x {X} BEV map is smaller than the backbone's coarsest stride "
+            f"{max(BACKBONE_STRIDES)}: enlarge the ROI or shrink the cells"
+        )
+    no_ggit = cfg.ggit_dim is None
+    if cfg.backbone == "spcn":
+        validate_spcn(cfg.spcn, (Y, X))  # a window larger than its stage's map
+        if cfg.spcn.use_ggit and no_ggit:
+            raise ConfigError("spcn.use_ggit needs GGIT tokens: use the afn encoder with use_ggit")
+    if cfg.decoder.use_ggit and no_ggit:
+        raise ConfigError("decoder.use_ggit needs GGIT tokens: use the afn encoder with use_ggit")
+    check_decoder_config(cfg.decoder, list(BACKBONE_STRIDES))
+
+
+class CowinModel(nn.Module):
+    """Encoder -> backbone -> mask decoder; ``forward(points) -> Predictions``."""
+
+    def __init__(
+        self, encoder: AfnEncoder | PointPillarsEncoder, backbone: nn.Module, decoder: MaskDecoder
+    ) -> None:
+        super().__init__()
+        self.encoder, self.backbone, self.decoder = encoder, backbone, decoder
+
+    def forward(self, points: PointBatch) -> Predictions:
+        encoded = self.encoder(points)  # bev (B, C, Y, X), ggit (B, T, C2) | None
+        features = self.backbone(encoded.bev, encoded.ggit)  # F1..F4: (B, C_l, Y / 2^l, X / 2^l)
+        return self.decoder(features, encoded.bev, encoded.ggit)  # (B, Q, K+1), (B, Q, Y, X)
+
+
+def build_model(cfg: ModelConfig) -> CowinModel:
+    """Validate ``cfg``, then build the three stages and pass each one's contract to the next."""
+    check_model_config(cfg)
+    encoder = AfnEncoder(cfg.afn) if cfg.encoder == "afn" else PointPillarsEncoder(cfg.pillars)
+    match cfg.backbone:
+        case "spcn":
+            backbone = SpcnBackbone(cfg.spcn, encoder.out_channels, cfg.ggit_dim)
+        case "resnet50":
+            backbone = ResNet50Backbone(cfg.resnet50, encoder.out_channels)
+    if tuple(spec.stride for spec in backbone.feature_specs) != BACKBONE_STRIDES:
+        raise ConfigError(f"unexpected backbone strides {backbone.feature_specs}")
+    ggit_dim = cfg.ggit_dim if cfg.decoder.use_ggit else None
+    decoder = MaskDecoder(
+        cfg.decoder, backbone.feature_specs, encoder.out_channels, ggit_dim, cfg.num_classes
+    )
+    return CowinModel(encoder, backbone, decoder)

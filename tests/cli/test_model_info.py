@@ -1,0 +1,143 @@
+"""``cowin model-info`` through typer's CliRunner on a tiny config."""
+
+import json
+
+import torch
+import yaml
+from typer.testing import CliRunner
+
+from cowin.cli import app
+from cowin.config import load
+from cowin.model import ModelConfig, build_model
+
+ROI = {"x_range": [0.0, 6.4], "y_range": [-3.2, 3.2], "z_range": [-2.0, 2.0]}
+TINY = {
+    "afn": {
+        **ROI,
+        "voxel_size": [0.2, 0.2, 0.5],
+        "channels": 8,
+        "voxel_channels": 4,
+        "plane_channels": 4,
+        "ggit_tokens": 2,
+        "ggit_dim": 8,
+        "ggit_hidden": 16,
+        "ggit_cluster_grid": 4,
+        "ggit_density_peaks": 2,
+    },
+    "pillars": {**ROI, "cell_size": 0.2, "out_channels": 8},
+    "spcn": {
+        "embed_dim": 8,
+        "depths": [1, 1, 1, 1],
+        "heads": [1, 1, 2, 2],
+        "window": 4,
+        "min_window": 2,
+    },
+    "resnet50": {"width": 4},
+    "decoder": {
+        "num_queries": 4,
+        "hidden_dim": 16,
+        "heads": 2,
+        "ffn_dim": 32,
+        "layers": 3,
+        "pixel_dim": 8,
+        "pixel_heads": 2,
+        "pixel_points": 2,
+        "pixel_layers": 1,
+        "pixel_ffn_dim": 16,
+        "mask_dim": 8,
+    },
+}
+COMPONENTS = {"encoder", "backbone", "pixel_decoder", "transformer_decoder"}
+
+
+def write_tiny(tmp_path, **extra):
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump({**TINY, **extra}))
+    return path
+
+
+def test_json_shape_and_totals(tmp_path):
+    path = write_tiny(tmp_path)
+    result = CliRunner().invoke(
+        app, ["model-info", "--config", str(path), "--json", "--points", "300"]
+    )
+    assert result.exit_code == 0, result.output
+    info = json.loads(result.stdout)
+    assert set(info) == {"components", "total", "attention"}
+    assert set(info["components"]) == COMPONENTS
+    for entry in [*info["components"].values(), info["total"]]:
+        assert set(entry) == {"params", "flops"}
+        assert all(isinstance(v, int) and v > 0 for v in entry.values())
+    for key in ("params", "flops"):
+        assert info["total"][key] == sum(c[key] for c in info["components"].values())
+    torch.manual_seed(0)
+    model = build_model(load(ModelConfig, path))
+    assert info["total"]["params"] == sum(p.numel() for p in model.parameters())
+    assert info["components"]["encoder"]["params"] == sum(
+        p.numel() for p in model.encoder.parameters()
+    )
+    stages = info["attention"]["stages"]
+    assert [s["map"] for s in stages] == [[16, 16], [8, 8], [4, 4], [2, 2]]
+    # stage 1 of a 16 x 16 map in 4 x 4 windows: global / window softmax = 256 / 16 tokens
+    assert stages[0]["ratio_global_over_window_softmax"] == 16.0
+    assert info["attention"]["at_paper_sizes"]["ratio_global_over_window_softmax"] == 400.0
+
+
+def test_overrides_change_the_counts_and_the_table_prints(tmp_path):
+    path = write_tiny(tmp_path)
+    runner = CliRunner()
+    more = runner.invoke(
+        app,
+        [
+            "model-info",
+            "--config",
+            str(path),
+            "--json",
+            "--points",
+            "200",
+            "--set",
+            "decoder.num_queries=8",
+        ],
+    )
+    assert more.exit_code == 0, more.output
+    model = build_model(load(ModelConfig, path))
+    base = sum(p.numel() for p in model.decoder.parameters())
+    base -= sum(p.numel() for p in model.decoder.pixel_decoder.parameters())
+    extra = 2 * 4 * 16  # 4 more queries, each a feature and a position of 16
+    assert json.loads(more.stdout)["components"]["transformer_decoder"]["params"] == base + extra
+    table = runner.invoke(
+        app,
+        [
+            "model-info",
+            "--config",
+            str(path),
+            "--points",
+            "200",
+            "--set",
+            "encoder=pillars",
+            "--set",
+            "backbone=resnet50",
+            "--set",
+            "decoder.use_ggit=false",
+        ],
+    )
+    assert table.exit_code == 0, table.output
+    assert "total" in table.stdout and "no attention in this backbone" in table.stdout
+
+
+def test_bad_configs_exit_2_with_one_error_line(tmp_path):
+    runner = CliRunner()
+    cases = [
+        write_tiny(tmp_path, decoder={**TINY["decoder"], "num_querys": 3}),
+        write_tiny(tmp_path, spcn={**TINY["spcn"], "window": 20}),
+        tmp_path / "missing.yaml",
+    ]
+    for path in cases:
+        result = runner.invoke(app, ["model-info", "--config", str(path)])
+        assert result.exit_code == 2, result.output
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: ")
+    unknown = runner.invoke(
+        app, ["model-info", "--config", str(write_tiny(tmp_path)), "--set", "spcn.windowz=3"]
+    )
+    assert unknown.exit_code == 2 and "error: " in unknown.stderr

@@ -1,0 +1,195 @@
+# ruff: noqa: N806  (STYLE.md 3.2: single capitals are dimension sizes from the glossary)
+"""Mask decoder contract: shapes, aux outputs, masked attention, GGIT, gradients, config checks."""
+
+import dataclasses
+
+import pytest
+import torch
+import torch.nn.functional as F
+
+from cowin.decoder import DecoderConfig, MaskDecoder
+from cowin.decoder.heads import attention_keep, mask_logits
+from cowin.decoder.pixel_decoder import split_levels
+from cowin.decoder.transformer import MultiHeadAttention
+from cowin.errors import ConfigError
+from cowin.structures import FeatureSpec
+
+SPECS = tuple(FeatureSpec(channels=c, stride=s) for c, s in [(8, 2), (16, 4), (32, 8), (64, 16)])
+TINY = DecoderConfig(
+    num_queries=5,
+    hidden_dim=32,
+    heads=4,
+    ffn_dim=64,
+    layers=3,
+    pixel_dim=16,
+    pixel_heads=4,
+    pixel_points=2,
+    pixel_layers=1,
+    pixel_ffn_dim=32,
+    mask_dim=8,
+)
+BEV_CHANNELS, GGIT_DIM, NUM_CLASSES = 6, 12, 2
+
+
+def inputs(batch: int = 2, size: int = 32, seed: int = 0):
+    gen = torch.Generator().manual_seed(seed)
+    features = [
+        torch.randn(batch, s.channels, size // s.stride, size // s.stride, generator=gen)
+        for s in SPECS
+    ]
+    return (
+        features,
+        torch.randn(batch, BEV_CHANNELS, size, size, generator=gen),
+        torch.randn(batch, 3, GGIT_DIM, generator=gen),
+    )
+
+
+def build(cfg: DecoderConfig = TINY, ggit_dim: int | None = GGIT_DIM, seed: int = 0) -> MaskDecoder:
+    torch.manual_seed(seed)
+    return MaskDecoder(cfg, SPECS, BEV_CHANNELS, ggit_dim, NUM_CLASSES)
+
+
+def test_shapes_and_aux_in_training():
+    features, bev, ggit = inputs()
+    preds = build().train()(features, bev, ggit)
+    assert preds.class_logits.shape == (2, 5, NUM_CLASSES + 1)
+    assert preds.mask_logits.shape == (2, 5, 32, 32)
+    assert len(preds.aux) == TINY.layers - 1
+    for aux in preds.aux:
+        assert aux.mask_logits.shape == preds.mask_logits.shape and not aux.aux
+
+
+def test_eval_skips_aux_unless_asked():
+    features, bev, ggit = inputs()
+    with torch.no_grad():
+        plain = build().eval()(features, bev, ggit)
+        with_aux = build(dataclasses.replace(TINY, aux_in_eval=True)).eval()(features, bev, ggit)
+    assert plain.aux == [] and len(with_aux.aux) == TINY.layers - 1
+    torch.testing.assert_close(plain.mask_logits, with_aux.mask_logits)
+
+
+def test_non_square_map_and_backbone_strides_in_deformable_levels():
+    cfg = dataclasses.replace(TINY, deform_strides=(4, 8, 16))
+    gen = torch.Generator().manual_seed(0)
+    Y, X = 48, 32
+    features = [
+        torch.randn(1, s.channels, Y // s.stride, X // s.stride, generator=gen) for s in SPECS
+    ]
+    preds = build(cfg).eval()(features, torch.randn(1, BEV_CHANNELS, Y, X), None)
+    assert preds.mask_logits.shape == (1, 5, Y, X)
+
+
+def test_every_parameter_gets_a_gradient_including_ggit_and_masked_attention():
+    features, bev, ggit = inputs()
+    decoder = build(dataclasses.replace(TINY, masked_attention=True)).train()
+    with torch.no_grad():  # Deformable DETR zero-inits these, which blocks the position's gradient
+        for layer in decoder.pixel_decoder.layers:
+            layer.attn.sampling_offsets.weight.normal_(std=0.1)
+            layer.attn.attention_weights.weight.normal_(std=0.1)
+    preds = decoder(features, bev, ggit)
+    loss = sum(p.class_logits.sum() + p.mask_logits.sum() for p in [preds, *preds.aux])
+    loss.backward()
+    missing = [n for n, p in decoder.named_parameters() if p.grad is None or not p.grad.abs().sum()]
+    assert missing == []
+
+
+def test_deterministic_under_a_seed():
+    features, bev, ggit = inputs()
+    with torch.no_grad():
+        first = build(seed=3).eval()(features, bev, ggit)
+        second = build(seed=3).eval()(features, bev, ggit)
+        other = build(seed=4).eval()(features, bev, ggit)
+    assert torch.equal(first.mask_logits, second.mask_logits)
+    assert torch.equal(first.class_logits, second.class_logits)
+    assert not torch.equal(first.class_logits, other.class_logits)
+
+
+def test_ggit_is_used_when_given_and_absent_without_it():
+    features, bev, ggit = inputs()
+    decoder = build().eval()
+    with torch.no_grad():
+        a = decoder(features, bev, ggit).class_logits
+        b = decoder(features, bev, ggit + 1.0).class_logits
+    assert not torch.allclose(a, b)
+    no_ggit = build(dataclasses.replace(TINY, use_ggit=False))
+    assert not any("ggit" in name for name, _ in no_ggit.named_parameters())
+    assert not any("ggit" in name for name, _ in build(ggit_dim=None).named_parameters())
+
+
+def test_empty_bev_gives_finite_outputs():
+    features, bev, ggit = inputs()
+    zeros = [torch.zeros_like(f) for f in features]
+    for cfg in (TINY, dataclasses.replace(TINY, masked_attention=True)):
+        preds = build(cfg).train()(zeros, torch.zeros_like(bev), torch.zeros_like(ggit))
+        assert all(torch.isfinite(p.mask_logits).all() for p in [preds, *preds.aux])
+
+
+def test_masked_attention_changes_the_result_with_the_same_weights():
+    features, bev, ggit = inputs(size=64)
+    cfg = dataclasses.replace(TINY, deform_strides=(4, 8, 16))
+    plain = build(cfg).eval()
+    masked = build(dataclasses.replace(cfg, masked_attention=True)).eval()
+    masked.load_state_dict(plain.state_dict())
+    with torch.no_grad():
+        memory, pixel = masked.pixel_decoder(features, bev)
+        embedding = masked.heads(masked.query_feat[None].expand(2, -1, -1))[1]
+        keep = attention_keep(embedding, pixel, memory[-1].shape[-2:])
+        assert not keep.all()  # the precondition: the initial masks do exclude some cells
+        assert not torch.allclose(
+            plain(features, bev, ggit).class_logits, masked(features, bev, ggit).class_logits
+        )
+
+
+def test_attention_keep_equals_thresholded_area_downsampled_logits():
+    gen = torch.Generator().manual_seed(0)
+    embedding, pixel = torch.randn(2, 4, 8, generator=gen), torch.randn(2, 8, 16, 12, generator=gen)
+    embedding[0, 0] = 0.0  # logits all 0: kept everywhere (sigmoid 0.5 is kept)
+    embedding[1, 1] = 0.0
+    pixel[1] = pixel[1].abs()
+    embedding[1, 2] = -embedding[1, 2].abs()  # negative everywhere: empty set -> all kept
+    keep = attention_keep(embedding, pixel, (4, 3))
+    logits = F.avg_pool2d(mask_logits(embedding, pixel), kernel_size=4)  # (2, 4, 4, 3)
+    expected = (logits >= 0).flatten(2)
+    expected[1, 2] = True
+    assert torch.equal(keep, expected)
+    assert keep[0, 0].all()
+
+
+def test_multi_head_attention_matches_explicit_formula_with_mask():
+    torch.manual_seed(0)
+    attn = MultiHeadAttention(8, 2, kv_dim=6).double()
+    q, kv = torch.randn(1, 3, 8).double(), torch.randn(1, 5, 6).double()
+    keep = torch.rand(1, 3, 5) > 0.4
+    keep[:, :, 0] = True
+    out = attn(q, kv, kv, keep)
+    Q = attn.q_proj(q).view(1, 3, 2, 4).transpose(1, 2)
+    K = attn.k_proj(kv).view(1, 5, 2, 4).transpose(1, 2)
+    V = attn.v_proj(kv).view(1, 5, 2, 4).transpose(1, 2)
+    scores = (Q @ K.transpose(-1, -2)) / 2.0  # sqrt(D = 4)
+    scores = scores.masked_fill(~keep[:, None], float("-inf"))
+    expected = (scores.softmax(-1) @ V).transpose(1, 2).reshape(1, 3, 8)
+    torch.testing.assert_close(out, attn.out_proj(expected))
+
+
+def test_split_levels():
+    assert split_levels([2, 4, 8, 16], (8, 16, 32)) == ([2, 3], [0, 1], 1)
+    assert split_levels([2, 4, 8, 16], (4, 8, 16)) == ([1, 2, 3], [0], 0)
+    assert split_levels([2, 4, 8, 16], (32, 64)) == ([], [0, 1, 2, 3], 2)
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"deform_strides": (8, 32)}, "deform_strides"),
+        ({"deform_strides": (4, 16)}, "deform_strides"),
+        ({"deform_strides": (16, 64)}, "deform_strides"),
+        ({"layers": 4}, "multiple"),
+        ({"hidden_dim": 30}, "divisible"),
+        ({"pixel_dim": 18}, "divisible"),
+        ({"num_queries": 0}, "num_queries"),
+        ({"deform_strides": ()}, "deform_strides"),
+    ],
+)
+def test_impossible_configs_are_rejected(change, message):
+    with pytest.raises(ConfigError, match=message):
+        build(dataclasses.replace(TINY, **change))
