@@ -36,7 +36,8 @@ Dimension glossary for tensor annotations (jaxtyping)
     B batch; N points; V voxels (over the whole batch) or polygon vertices (geometry); P points per
     voxel; F point features; C channels; Y X BEV rows and columns; Z height bins; L scale levels;
     Q queries; K classes; M ground-truth instances of one sample; W tokens per window; G windows per
-    sample; BG windows in the batch; H heads; D head dim; T GGIT tokens.
+    sample; BG windows in the batch; H heads; D head dim; T GGIT tokens; S tokens of all memory
+    levels flattened (deformable attention); E mask-embedding width.
 """
 
 import math

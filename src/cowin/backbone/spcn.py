@@ -64,16 +64,16 @@ class SpcnConfig:
 
     def __post_init__(self) -> None:
         if self.embed_dim < 1 or any(d < 1 for d in self.depths):
-            raise ConfigError(f"backbone: embed_dim and depths must be >= 1, got {self}")
+            raise ConfigError(f"spcn: embed_dim and depths must be >= 1, got {self}")
         if not 1 <= self.min_window <= self.window:
             raise ConfigError(
-                f"backbone: need 1 <= min_window <= window, got {self.min_window}, {self.window}"
+                f"spcn: need 1 <= min_window <= window, got {self.min_window}, {self.window}"
             )
         if not self.mlp_ratio > 0:
-            raise ConfigError(f"backbone.mlp_ratio must be positive, got {self.mlp_ratio}")
+            raise ConfigError(f"spcn.mlp_ratio must be positive, got {self.mlp_ratio}")
         for stage, (dim, heads) in enumerate(zip(self.stage_dims, self.heads, strict=True), 1):
             if heads < 1 or dim % heads:
-                raise ConfigError(f"backbone: stage {stage} has {dim} channels, {heads} heads")
+                raise ConfigError(f"spcn: stage {stage} has {dim} channels, {heads} heads")
 
     @property
     def stage_dims(self) -> tuple[int, ...]:
@@ -106,8 +106,8 @@ def validate_spcn(cfg: SpcnConfig, bev_shape: tuple[int, int]) -> None:
     ):
         if window > min(Y, X):
             raise ConfigError(
-                f"backbone: stage {stage} window {window} is larger than its {Y} x {X} map "
-                f"(BEV {bev_shape[0]} x {bev_shape[1]}); lower backbone.window / min_window"
+                f"spcn: stage {stage} window {window} is larger than its {Y} x {X} map "
+                f"(BEV {bev_shape[0]} x {bev_shape[1]}); lower spcn.window / spcn.min_window"
             )
 
 
@@ -287,7 +287,7 @@ class SpcnBackbone(nn.Module):
     def __init__(self, cfg: SpcnConfig, in_channels: int, ggit_dim: int | None) -> None:
         super().__init__()
         if cfg.use_ggit and ggit_dim is None:
-            raise ConfigError("backbone.use_ggit needs GGIT tokens, but the encoder makes none")
+            raise ConfigError("spcn.use_ggit needs GGIT tokens, but the encoder makes none")
         self.cfg = cfg
         self.patch_embed = PatchEmbedding(in_channels, cfg.embed_dim)
         self.stages = nn.ModuleList(SpcnStage(cfg, stage, ggit_dim) for stage in range(NUM_STAGES))
@@ -306,7 +306,7 @@ class SpcnBackbone(nn.Module):
     ) -> list[Float[Tensor, "B _C _Y _X"]]:
         self.check_input_shape(bev.shape[2], bev.shape[3])
         if self.cfg.use_ggit and ggit is None:
-            raise ConfigError("backbone.use_ggit is set but no GGIT tokens were given")
+            raise ConfigError("spcn.use_ggit is set but no GGIT tokens were given")
         x = self.patch_embed(bev)  # (B, Y/2, X/2, C), channels-last from here on
         features = []
         for stage in self.stages:
