@@ -39,9 +39,7 @@ def _window(grid: BevGrid, polygon: Float[np.ndarray, "V 2"]) -> tuple[slice, sl
     return slice(row0, row1), slice(col0, col1)
 
 
-def _paint(
-    grid: BevGrid, polygon: Float[np.ndarray, "V 2"], mask: Bool[np.ndarray, "Y X"]
-) -> None:
+def _paint(grid: BevGrid, polygon: Float[np.ndarray, "V 2"], mask: Bool[np.ndarray, "Y X"]) -> None:
     """Set the cells of ``mask`` whose centres lie inside ``polygon``, touching only its window."""
     window = _window(grid, polygon)
     if window is None or len(polygon) < 3:
