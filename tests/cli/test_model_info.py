@@ -1,52 +1,17 @@
 """``cowin model-info`` through typer's CliRunner on a tiny config."""
 
 import json
+from pathlib import Path
 
 import torch
 import yaml
 from typer.testing import CliRunner
 
 from cowin.cli import app
-from cowin.config import load
+from cowin.config import load, read_yaml
 from cowin.model import ModelConfig, build_model
 
-ROI = {"x_range": [0.0, 6.4], "y_range": [-3.2, 3.2], "z_range": [-2.0, 2.0]}
-TINY = {
-    "afn": {
-        **ROI,
-        "voxel_size": [0.2, 0.2, 0.5],
-        "channels": 8,
-        "voxel_channels": 4,
-        "plane_channels": 4,
-        "ggit_tokens": 2,
-        "ggit_dim": 8,
-        "ggit_hidden": 16,
-        "ggit_cluster_grid": 4,
-        "ggit_density_peaks": 2,
-    },
-    "pillars": {**ROI, "cell_size": 0.2, "out_channels": 8},
-    "spcn": {
-        "embed_dim": 8,
-        "depths": [1, 1, 1, 1],
-        "heads": [1, 1, 2, 2],
-        "window": 4,
-        "min_window": 2,
-    },
-    "resnet50": {"width": 4},
-    "decoder": {
-        "num_queries": 4,
-        "hidden_dim": 16,
-        "heads": 2,
-        "ffn_dim": 32,
-        "layers": 3,
-        "pixel_dim": 8,
-        "pixel_heads": 2,
-        "pixel_points": 2,
-        "pixel_layers": 1,
-        "pixel_ffn_dim": 16,
-        "mask_dim": 8,
-    },
-}
+TINY = read_yaml(Path(__file__).resolve().parents[2] / "configs" / "tiny.yaml")
 COMPONENTS = {"encoder", "backbone", "pixel_decoder", "transformer_decoder"}
 
 
