@@ -25,6 +25,14 @@ def real_data() -> Path:
     return root
 
 
+@pytest.fixture(autouse=True)
+def _private_cache(
+    tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Caches (the SemanticKITTI aggregation) go to a temporary folder, never to ``~/.cache``."""
+    monkeypatch.setenv("COWIN_CACHE", str(tmp_path_factory.getbasetemp() / "cowin-cache"))
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(0)
