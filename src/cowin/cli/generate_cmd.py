@@ -10,7 +10,7 @@ from cowin.cli._common import user_errors
 from cowin.errors import CowinError
 
 
-class OutputFormat(enum.StrEnum):
+class OutputFormat(str, enum.Enum):  # not StrEnum: Python 3.10 is supported
     kitti = "kitti"
     semantickitti = "semantickitti"
 

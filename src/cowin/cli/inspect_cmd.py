@@ -17,7 +17,7 @@ from cowin.errors import CowinError
 from cowin.viz.summary import FrameSummary
 
 
-class DatasetFormat(enum.StrEnum):
+class DatasetFormat(str, enum.Enum):  # not StrEnum: Python 3.10 is supported
     kitti = "kitti"
     semantickitti = "semantickitti"
     waymo = "waymo"
