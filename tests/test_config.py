@@ -68,3 +68,31 @@ def test_yaml_errors_are_one_line(tmp_path: Path) -> None:
         load(Outer, bad)
     with pytest.raises(ConfigError, match=r"key\.sub=value"):
         apply_overrides({}, ["novalue"])
+
+
+def test_base_errors_are_one_line(tmp_path: Path) -> None:
+    child = tmp_path / "child.yaml"
+    child.write_text("base: absent.yaml\n")
+    with pytest.raises(ConfigError, match=r"absent\.yaml: config file not found"):
+        load(Outer, child)
+    (tmp_path / "list.yaml").write_text("- 1\n- 2\n")
+    child.write_text("base: list.yaml\n")
+    with pytest.raises(ConfigError, match=r"list\.yaml: the top level must be a mapping"):
+        load(Outer, child)
+    (tmp_path / "broken.yaml").write_text("inner: [unclosed\n")
+    child.write_text("base: broken.yaml\n")
+    with pytest.raises(ConfigError, match=r"broken\.yaml: not valid YAML"):
+        load(Outer, child)
+    child.write_text("base: [a.yaml]\n")
+    with pytest.raises(ConfigError, match="base must be a file name"):
+        load(Outer, child)
+    (tmp_path / "binary.yaml").write_bytes(b"\xff\xfe\x00name: x\n")
+    with pytest.raises(ConfigError, match=r"binary\.yaml: not valid YAML"):
+        load(Outer, tmp_path / "binary.yaml")
+
+
+def test_bad_overrides_are_config_errors() -> None:
+    with pytest.raises(ConfigError, match=r"inner\.size is 3, not a mapping"):
+        apply_overrides({"inner": {"size": 3}}, ["inner.size.x=1"])
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        apply_overrides({}, ["name=[unclosed"])

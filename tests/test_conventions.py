@@ -20,6 +20,9 @@ def test_wrap_angle_range_and_equivalence() -> None:
         np.sin(wrapped), np.sin(angles)
     )
     assert wrap_angle(np.array([np.pi]))[0] == pytest.approx(-np.pi)
+    just_below = np.nextafter(-np.pi, -4.0)  # the modulo rounds this one up to 2 pi
+    assert -np.pi <= wrap_angle(just_below) < np.pi
+    assert -np.pi <= wrap_angle(np.array([just_below]))[0] < np.pi
 
 
 def test_bev_boxes_drop_height() -> None:

@@ -57,6 +57,9 @@ def test_grid_rows_index_y_columns_index_x() -> None:
 def test_grid_rejects_non_divisible_extent() -> None:
     with pytest.raises(ConfigError, match="whole number"):
         BevGrid(x_range=(0.0, 1.0), y_range=(0.0, 1.0), cell_size=0.3)
+    for bad in [(0.0, float("inf")), (float("nan"), 1.0)]:
+        with pytest.raises(ConfigError, match="not finite"):
+            BevGrid(x_range=bad, y_range=(0.0, 1.0), cell_size=0.5)
 
 
 def test_roi_is_strict() -> None:
@@ -131,6 +134,36 @@ def test_adjacent_footprints_share_no_cell() -> None:
     assert (
         masks.sum() == rasterize_polygon(grid, np.array([[1.0, 1], [7, 1], [7, 5], [1, 5]])).sum()
     )
+
+
+def test_rasterize_counts_centres_on_the_low_edges() -> None:
+    # Edges placed exactly on cell centres (as the grid computes them): the low-x / low-y centres
+    # belong to the polygon (footprint rule), however the window arithmetic rounds.
+    grid = BevGrid(x_range=(-39.68, 0.64), y_range=(-39.68, 0.64), cell_size=0.16)
+    xc, yc = grid.x_centres(), grid.y_centres()
+    for a, b in [(3, 40), (7, 100), (50, 51), (0, 251)]:
+        polygon = np.array([[xc[a], yc[a]], [xc[b], yc[a]], [xc[b], yc[b]], [xc[a], yc[b]]])
+        expected = np.zeros(grid.shape, dtype=bool)
+        expected[a:b, a:b] = True
+        assert np.array_equal(rasterize_polygon(grid, polygon), expected), (a, b)
+
+
+def test_slanted_shared_edge_is_claimed_exactly_once(rng: np.random.Generator) -> None:
+    # Two polygons split a band along a slanted edge between two cell centres, so the centres
+    # between them lie on the edge up to rounding: each cell of the band belongs to one polygon.
+    for cell, low in [(0.1, -40.0), (0.16, -39.68), (0.2, -51.2), (0.3, -40.0)]:
+        grid = BevGrid(
+            x_range=(low, low + 100 * cell), y_range=(low, low + 100 * cell), cell_size=cell
+        )
+        xc, yc = grid.x_centres(), grid.y_centres()
+        for _ in range(25):
+            i, k = rng.integers(10, 90, 2)
+            p, q = np.array([xc[i], yc[0]]), np.array([xc[k], yc[99]])
+            left = np.array([p, q, [low - 1, q[1]], [low - 1, p[1]]])
+            right = np.array([p, [low + 100 * cell + 1, p[1]], [low + 100 * cell + 1, q[1]], q])
+            masks = rasterize_polygons(grid, [left, right])
+            assert not (masks[0] & masks[1]).any()
+            assert (masks[0] | masks[1])[0:99].all()
 
 
 def test_rasterize_area_converges_to_polygon_area(rng: np.random.Generator) -> None:

@@ -106,21 +106,29 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def read_yaml(path: str | Path) -> dict[str, Any]:
-    """Read a YAML override file, resolving one ``base:`` level relative to the file."""
-    path = Path(path)
+def _read_mapping(path: Path) -> dict[str, Any]:
+    """One YAML file whose top level is a mapping; every failure is a `ConfigError` naming it."""
     if not path.is_file():
         raise ConfigError(f"{path}: config file not found")
     try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
+        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    except (yaml.YAMLError, UnicodeDecodeError) as err:
         raise ConfigError(f"{path}: not valid YAML ({err.__class__.__name__})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a mapping")
+    return data
+
+
+def read_yaml(path: str | Path) -> dict[str, Any]:
+    """Read a YAML override file, resolving one ``base:`` level relative to the file."""
+    path = Path(path)
+    data = _read_mapping(path)
     base = data.pop("base", None)
     if base is None:
         return data
-    base_data = yaml.safe_load((path.parent / base).read_text()) or {}
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: base must be a file name, got {base!r}")
+    base_data = _read_mapping(path.parent / base)
     if "base" in base_data:
         raise ConfigError(f"{path}: its base {base} has a base of its own (one level only)")
     return _merge(base_data, data)
@@ -135,10 +143,17 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
             raise ConfigError(f"override {item!r} must look like key.sub=value")
         node = out
         parts = key.split(".")
-        for part in parts[:-1]:
-            node[part] = dict(node.get(part) or {})
+        for depth, part in enumerate(parts[:-1]):
+            child = node.get(part) or {}
+            if not isinstance(child, dict):
+                where = ".".join(parts[: depth + 1])
+                raise ConfigError(f"override {item!r}: {where} is {child!r}, not a mapping")
+            node[part] = dict(child)
             node = node[part]
-        node[parts[-1]] = yaml.safe_load(raw)
+        try:
+            node[parts[-1]] = yaml.safe_load(raw)
+        except yaml.YAMLError as err:
+            raise ConfigError(f"override {item!r}: not valid YAML ({type(err).__name__})") from None
     return out
 
 

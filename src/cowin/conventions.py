@@ -59,7 +59,9 @@ def no_object_index(num_classes: int) -> int:
 
 def wrap_angle(angle: Float[np.ndarray, "..."] | float) -> Float[np.ndarray, "..."] | float:
     """Wrap angles to [-pi, pi)."""
-    return (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
+    wrapped = (np.asarray(angle) + math.pi) % (2.0 * math.pi) - math.pi
+    # Just below -pi the modulo rounds up to 2 pi and gives +pi: fold that back to -pi.
+    return wrapped - 2.0 * math.pi * (wrapped >= math.pi)
 
 
 def bev_boxes(boxes: Float[np.ndarray, "M 7"]) -> Float[np.ndarray, "M 5"]:

@@ -37,6 +37,7 @@ def test_kitti_json_on_real_000008(real_data: Path) -> None:
     result = kitti(root, "000008", "--json")
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)  # exactly one JSON object
+    assert set(report) == {"points", "instances"}
     assert report["points"] == (root / "training/velodyne/000008.bin").stat().st_size // 16
     cars = report["instances"]
     assert [inst["class"] for inst in cars] == ["Car"] * 6
@@ -110,6 +111,20 @@ def test_kitti_bad_label_line(tmp_path: Path) -> None:
     label = tmp_path / "training/label_2/000000.txt"
     label.write_text(label.read_text() + "Car 0 0 0 1 2 3\n")
     assert_one_line_error(kitti(tmp_path, "000000"), "000000.txt", "line 2", "got 7")
+
+
+def test_kitti_calib_that_is_not_text(tmp_path: Path) -> None:
+    write_frame(tmp_path)
+    (tmp_path / "training/calib/000000.txt").write_bytes(b"\xb5\xff\x00garbage")
+    assert_one_line_error(kitti(tmp_path, "000000"), "000000.txt", "unknown calibration entry")
+
+
+def test_kitti_unwritable_png_and_infinite_cell_size(tmp_path: Path) -> None:
+    write_frame(tmp_path)
+    (tmp_path / "taken.png").mkdir()
+    result = kitti(tmp_path, "000000", "--png", str(tmp_path / "taken.png"))
+    assert_one_line_error(result, "taken.png", "cannot write the picture")
+    assert_one_line_error(kitti(tmp_path, "000000", "--cell-size", "inf"), "--cell-size")
 
 
 def semantickitti(real_data: Path, *extra: str) -> object:

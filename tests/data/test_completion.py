@@ -13,7 +13,12 @@ import cowin.data.completion_cache as cache_module
 from cowin.conventions import join_semantickitti_label
 from cowin.data.completion import CompletionConfig, _VoxelAccumulator, inlier_mask
 from cowin.data.completion_cache import completion_table, load_completion
-from cowin.data.semantickitti import load_semantickitti_frame, write_calib, write_poses
+from cowin.data.semantickitti import (
+    SemanticKittiDataset,
+    load_semantickitti_frame,
+    write_calib,
+    write_poses,
+)
 from cowin.data.semantickitti_io import camera_poses, transform_points, write_scan
 from cowin.errors import CowinDataWarning
 
@@ -166,6 +171,20 @@ def test_stray_points_and_reused_id_are_cleaned(tmp_path: Path) -> None:
     assert inst.num_points == len(_outline(8.0, -1.0, 10.0, 1.0)) + 2  # labels are kept
     assert Polygon(inst.observed_footprint).area == pytest.approx(4.0, abs=0.01)
     assert Polygon(inst.footprint).symmetric_difference(CAR).area < 0.02
+
+
+def test_dataset_frames_use_the_dataset_config(tmp_path: Path) -> None:
+    stray = np.array([[14.0, 4.0, 0.5], [14.1, 4.0, 0.5]])
+    _write(tmp_path, _two_halves(extra=(_labelled(stray, 10, 7),)))
+    config = CompletionConfig(min_cluster_fraction=0.0)  # the stray points are kept
+    direct = load_semantickitti_frame(tmp_path, "00", "0", cache_dir=tmp_path, config=config)
+    (expected,) = direct.instances
+    assert Polygon(expected.observed_footprint).area > 5.0
+    (inst,) = SemanticKittiDataset(tmp_path, "train", cache_dir=tmp_path, config=config)[
+        0
+    ].instances
+    assert np.allclose(inst.observed_footprint, expected.observed_footprint)
+    assert np.allclose(inst.box, expected.box)
 
 
 def test_rect_footprint_option(tmp_path: Path) -> None:

@@ -172,6 +172,14 @@ def test_missing_label_file(tmp_path: Path) -> None:
         read_label_file(tmp_path / "none.txt")
 
 
+def test_label_file_that_is_not_text(tmp_path: Path) -> None:
+    path = tmp_path / "label.txt"
+    path.write_bytes(b"\xff\xfe\x00 1 2\n")  # not UTF-8: a DataFormatError naming the file
+    with pytest.raises(DataFormatError, match="line 1: expected 15 or 16 fields, got 3") as err:
+        read_label_file(path)
+    assert str(err.value).startswith(f"{path}: ")
+
+
 def test_score_field_is_parsed(tmp_path: Path) -> None:
     obj = KittiObject.from_line(GOOD + " 0.25", tmp_path / "r.txt", 1)
     assert obj.score == 0.25

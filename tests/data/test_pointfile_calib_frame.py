@@ -86,6 +86,13 @@ def test_calib_errors(tmp_path: Path, text: str, message: str) -> None:
         KittiCalib.from_file(path)
 
 
+def test_calib_that_is_not_text(tmp_path: Path) -> None:
+    path = tmp_path / "calib.txt"
+    path.write_bytes(b"\xb5\xff\x00\x01")  # not UTF-8: a DataFormatError, not UnicodeDecodeError
+    with pytest.raises(DataFormatError, match="line 1: unknown calibration entry"):
+        KittiCalib.from_file(path)
+
+
 def test_instance_visibility_and_frame_boxes() -> None:
     square = np.array([[0.0, 0], [2, 0], [2, 2], [0, 2]])
     half = np.array([[0.0, 0], [2, 0], [2, 1], [0, 1]])

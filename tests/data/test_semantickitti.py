@@ -159,6 +159,20 @@ def test_frame_without_vehicles_and_pose(tmp_path: Path) -> None:
     np.testing.assert_allclose(frame.pose, _rigid(0.1, (1, 0, 0)), atol=1e-9)
 
 
+def test_scans_of_a_partial_sequence_get_their_own_pose_line(tmp_path: Path) -> None:
+    seq = _tiny_sequence(tmp_path, num_scans=4)  # poses.txt line i is the pose of scan i
+    for scan in ("000000", "000001"):  # keep only scans 2 and 3 (the 4 pose lines stay)
+        (seq / "velodyne" / f"{scan}.bin").unlink()
+        (seq / "labels" / f"{scan}.label").unlink()
+    frame = load_semantickitti_frame(tmp_path, "00", "3", cache_dir=tmp_path / "cache")
+    np.testing.assert_allclose(frame.pose, _rigid(0.3, (3, 0, 0)), atol=1e-9)
+    (seq / "velodyne" / "000009.bin").write_bytes(b"")
+    with pytest.raises(
+        DataFormatError, match=r"4 poses but the sequence has 3 scans, up to 000009"
+    ):
+        load_semantickitti_frame(tmp_path, "00", "3", completion=False)
+
+
 def test_nan_points_dropped_with_labels(tmp_path: Path) -> None:
     seq = _tiny_sequence(tmp_path)
     points = np.zeros((3, 4), dtype=np.float32)

@@ -16,7 +16,7 @@ from cowin.data.waymo import (
     read_points,
 )
 from cowin.data.waymo_write import WaymoFrameRecord, points_to_range_image, write_segment
-from cowin.errors import DataFormatError
+from cowin.errors import CowinDataWarning, DataFormatError
 from cowin.geometry import points_in_box
 
 SHAPES = {1: (16, 180), 2: (6, 40), 3: (6, 40), 4: (6, 40), 5: (6, 40)}  # small stand-ins
@@ -185,6 +185,46 @@ def test_missing_column_is_a_clear_error(tmp_path: Path, rng: np.random.Generato
     )
     with pytest.raises(DataFormatError, match=r"missing column \[VehiclePoseComponent\]"):
         load_waymo_frame(tmp_path, "0")
+
+
+def test_missing_key_column_is_a_clear_error(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_scene(tmp_path, rng, "segment_a", [1000])
+    path = tmp_path / "vehicle_pose" / "segment_a.parquet"
+    pq.write_table(pq.read_table(path).drop_columns(["key.segment_context_name"]), path)
+    with pytest.raises(DataFormatError, match=r"missing column key\.segment_context_name$"):
+        load_waymo_frame(tmp_path, "0")
+
+
+def test_corrupt_parquet_pages_give_one_line(tmp_path: Path, rng: np.random.Generator) -> None:
+    write_scene(tmp_path, rng, "segment_a", [1000])
+    path = tmp_path / "lidar" / "segment_a.parquet"
+    data = path.read_bytes()  # magic bytes kept, everything between them zeroed
+    path.write_bytes(data[:8] + bytes(len(data) - 16) + data[-8:])
+    with pytest.raises(DataFormatError, match="not a readable Parquet file") as err:
+        load_waymo_frame(tmp_path, "0")
+    assert "\n" not in str(err.value)
+
+
+def test_non_finite_pixels_are_dropped_with_a_count(
+    tmp_path: Path, rng: np.random.Generator
+) -> None:
+    expected = write_scene(tmp_path, rng, "segment_a", [1000])
+    path = tmp_path / "lidar" / "segment_a.parquet"
+    table = pq.read_table(path)
+    column = "[LiDARComponent].range_image_return1.values"
+    images = table[column].to_pylist()
+    values = np.asarray(images[0], dtype=np.float32).reshape(-1, 4)
+    valid = np.flatnonzero(values[:, 0] > 0)
+    values[valid[:3], 1] = np.nan  # three valid pixels get a NaN intensity
+    images[0] = values.ravel().tolist()
+    index = table.schema.get_field_index(column)
+    table = table.set_column(
+        index, table.schema.field(column), pa.array(images, pa.list_(pa.float32()))
+    )
+    pq.write_table(table, path)
+    with pytest.warns(CowinDataWarning, match=r"segment_a\.parquet: dropped 3 points"):
+        frame = load_waymo_frame(tmp_path, "0")
+    assert len(frame.points) == len(expected[1000]) - 3 and np.isfinite(frame.points).all()
 
 
 def test_missing_component_and_empty_root(tmp_path: Path, rng: np.random.Generator) -> None:

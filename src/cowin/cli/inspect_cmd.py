@@ -6,6 +6,7 @@ inside; ``--json`` prints the same as one JSON object, ``--png`` writes a BEV pi
 
 import enum
 import json
+import math
 from pathlib import Path
 from typing import Annotated
 
@@ -68,11 +69,16 @@ def inspect(
     from cowin.viz.bev import render_bev
     from cowin.viz.summary import summarize_frame
 
+    if not math.isfinite(cell_size):
+        raise CowinError(f"--cell-size must be a finite number of metres, got {cell_size}")
     loaded = load_frame(format, root, frame, sequence)
     summary = summarize_frame(loaded, cell_size)
     if png is not None:
-        png.parent.mkdir(parents=True, exist_ok=True)
-        render_bev(loaded, png)
+        try:
+            png.parent.mkdir(parents=True, exist_ok=True)
+            render_bev(loaded, png)
+        except OSError as err:
+            raise CowinError(f"{png}: cannot write the picture ({err.strerror or err})") from None
     if json_output:
         typer.echo(json.dumps(summary.to_json()))
     else:

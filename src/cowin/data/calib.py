@@ -74,7 +74,7 @@ class KittiCalib:
         if not path.is_file():
             raise DataFormatError(path, "calibration file not found")
         matrices: dict[str, np.ndarray] = {}
-        for number, line in enumerate(path.read_text().splitlines(), start=1):
+        for number, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
             if not line.strip():
                 continue
             key, sep, values = line.partition(":")

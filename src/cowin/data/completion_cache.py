@@ -184,7 +184,7 @@ def load_completion(
         except Exception as exc:  # any unreadable cache is rebuilt, never trusted
             reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
             warn_data(f"{path}: corrupt completion cache ({reason}); rebuilding")
-    completion = build_completion(seq_dir, ids, sequence_poses(seq_dir, len(ids)), config)
+    completion = build_completion(seq_dir, ids, sequence_poses(seq_dir, ids), config)
     try:
         write_cache(path, completion, signature)
     except OSError as exc:

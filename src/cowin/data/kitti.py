@@ -175,7 +175,7 @@ def read_image_set(root: str | Path, split: str) -> list[str]:
     path = Path(root) / "ImageSets" / f"{split}.txt"
     if not path.is_file():
         raise DataFormatError(path, f"split file for {split!r} not found")
-    return [line.strip() for line in path.read_text().splitlines() if line.strip()]
+    return [line.strip() for line in path.read_text(errors="replace").splitlines() if line.strip()]
 
 
 class KittiDataset:

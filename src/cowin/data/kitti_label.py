@@ -98,7 +98,7 @@ def read_label_file(path: str | Path) -> list[KittiObject]:
     path = Path(path)
     if not path.is_file():
         raise DataFormatError(path, "label file not found")
-    lines = path.read_text().splitlines()
+    lines = path.read_text(errors="replace").splitlines()  # bytes that are not UTF-8 fail below
     return [
         KittiObject.from_line(line, path, number)
         for number, line in enumerate(lines, start=1)

@@ -220,7 +220,7 @@ def load_semantickitti_frame(
     scan_id = ids[index]
     labelled = (seq_dir / "labels").is_dir()
     points, labels = read_scan(seq_dir, scan_id, labelled=labelled)
-    pose = sequence_poses(seq_dir, len(ids))[index]
+    pose = sequence_poses(seq_dir, ids)[index]
     instances: list[Instance] = []
     sources = [str(seq_dir / "velodyne" / f"{scan_id}.bin")]
     if labels is not None:
@@ -313,6 +313,7 @@ class SemanticKittiDataset:
             completion=self.completion,
             min_points=self.min_points,
             amodal=self.amodal,
+            config=self.config,
             class_map=self.class_map,
             aggregation=self._aggregation(sequence),
         )

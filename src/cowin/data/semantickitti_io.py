@@ -148,15 +148,21 @@ def scan_ids(seq_dir: Path) -> list[str]:
     return sorted(p.stem for p in velodyne.glob("*.bin"))
 
 
-def sequence_poses(seq_dir: Path, num_scans: int) -> Float[np.ndarray, "S 4 4"]:
-    """LiDAR poses of every scan of a sequence; fewer poses than scans is an error."""
+def sequence_poses(seq_dir: Path, ids: list[str]) -> Float[np.ndarray, "S 4 4"]:
+    """LiDAR poses of the scans ``ids``, in that order; a scan without a pose is an error.
+
+    Line ``i`` of ``poses.txt`` is the pose of scan number ``i`` (§2.5), so a sequence folder
+    holding only some scans (e.g. 000100-000102) still gets each scan's own pose.
+    """
     calib = read_calib(seq_dir / "calib.txt")
     poses = read_poses(seq_dir / "poses.txt")
-    if len(poses) < num_scans:
+    lines = [int(scan) if scan.isdigit() else n for n, scan in enumerate(ids)]
+    if lines and max(lines) >= len(poses):
         raise DataFormatError(
-            seq_dir / "poses.txt", f"{len(poses)} poses but the sequence has {num_scans} scans"
+            seq_dir / "poses.txt",
+            f"{len(poses)} poses but the sequence has {len(ids)} scans, up to {ids[-1]}",
         )
-    return lidar_poses(poses, calib["Tr"])
+    return lidar_poses(poses[lines], calib["Tr"])
 
 
 def read_scan(

@@ -21,6 +21,7 @@ import pyarrow.parquet as pq
 from jaxtyping import Float, Float32, Int
 
 from cowin.data.frame import Frame, Instance
+from cowin.data.pointfile import finite_rows
 from cowin.errors import DataFormatError
 from cowin.geometry import bev_corners, points_in_boxes
 
@@ -57,14 +58,21 @@ def read_component(path: Path, columns: list[str], filters: list | None = None) 
     try:
         schema = pq.read_schema(path)
     except (pa.ArrowInvalid, OSError) as err:
-        raise DataFormatError(path, f"not a readable Parquet file ({err})") from None
-    missing = [name for name in columns if name not in schema.names]
+        raise DataFormatError(path, f"not a readable Parquet file ({_first_line(err)})") from None
+    needed = columns + [name for name, *_ in filters or []]  # the key columns filtered on, too
+    missing = [name for name in needed if name not in schema.names]
     if missing:
         raise DataFormatError(path, f"missing column {missing[0]}")
     try:
         return pq.read_table(path, columns=columns, filters=filters)
     except (pa.ArrowInvalid, OSError) as err:
-        raise DataFormatError(path, f"not a readable Parquet file ({err})") from None
+        raise DataFormatError(path, f"not a readable Parquet file ({_first_line(err)})") from None
+
+
+def _first_line(err: Exception) -> str:
+    """Arrow's messages may span lines (a schema dump); the error stays one line."""
+    lines = str(err).strip().splitlines()
+    return lines[0] if lines else type(err).__name__
 
 
 def _transform(values: object, path: Path, what: str) -> Float[np.ndarray, "4 4"]:
@@ -278,6 +286,8 @@ def load_waymo_frame(
     index = index or WaymoIndex.build(root)
     context, stamp = index.resolve(str(frame_id))
     points, _ = read_points(root, context, stamp)
+    if not np.isfinite(points).all():  # NaN/Inf pixels: dropped with a warning, as for KITTI
+        points = points[finite_rows(component_path(root, "lidar", context), points)]
     boxes = read_boxes(root, context, stamp)
     kept = [i for i, kind in enumerate(boxes[f"{BOX}.type"]) if int(kind) in class_map]
     array = np.array([[boxes[c][i] for c in BOX_COLUMNS] for i in kept], dtype=np.float64)

@@ -40,6 +40,8 @@ class Roi:
 
 def _cells(low: float, high: float, cell: float, axis: str) -> int:
     count = (high - low) / cell
+    if not math.isfinite(count):  # an infinite or NaN bound (round() would raise on it)
+        raise ConfigError(f"{axis} range ({low}, {high}) with {cell} m cells is not finite")
     rounded = round(count)
     if rounded < 1 or not math.isclose(count, rounded, rel_tol=0.0, abs_tol=1e-6):
         raise ConfigError(f"{axis} extent {high - low} m is not a whole number of {cell} m cells")

@@ -19,19 +19,29 @@ def points_in_polygon(
     x0, y0 = polygon[None, :, 0], polygon[None, :, 1]  # (1, V)
     x1, y1 = np.roll(x0, -1, axis=1), np.roll(y0, -1, axis=1)
     straddles = (y0 > y) != (y1 > y)  # (N, V): the edge crosses the horizontal line through y
+    # Each edge is evaluated from its lower end, so two polygons that share an edge (walked in
+    # opposite directions) round its crossings identically and never both claim, or both miss, a
+    # point on it.
+    up = y0 <= y1
+    xa, ya = np.where(up, x0, x1), np.where(up, y0, y1)
+    xb, yb = np.where(up, x1, x0), np.where(up, y1, y0)
     with np.errstate(divide="ignore", invalid="ignore"):
-        x_cross = x0 + (y - y0) * (x1 - x0) / (y1 - y0)
+        x_cross = xa + (y - ya) * (xb - xa) / (yb - ya)
     crossings = straddles & (x < x_cross)
     return (np.count_nonzero(crossings, axis=1) % 2) == 1
 
 
 def _window(grid: BevGrid, polygon: Float[np.ndarray, "V 2"]) -> tuple[slice, slice] | None:
-    """The rows and columns whose centres may fall inside ``polygon``'s bounding box."""
+    """The rows and columns whose centres may fall inside ``polygon``'s bounding box.
+
+    One cell of slack on each side: the division here and the centres of `BevGrid.x_centres`
+    round differently, and a centre exactly on the polygon's low edge belongs to it.
+    """
     size = grid.cell_size
-    col0 = int(np.ceil((polygon[:, 0].min() - grid.x_range[0]) / size - 0.5))
-    col1 = int(np.floor((polygon[:, 0].max() - grid.x_range[0]) / size - 0.5)) + 1
-    row0 = int(np.ceil((polygon[:, 1].min() - grid.y_range[0]) / size - 0.5))
-    row1 = int(np.floor((polygon[:, 1].max() - grid.y_range[0]) / size - 0.5)) + 1
+    col0 = int(np.ceil((polygon[:, 0].min() - grid.x_range[0]) / size - 0.5)) - 1
+    col1 = int(np.floor((polygon[:, 0].max() - grid.x_range[0]) / size - 0.5)) + 2
+    row0 = int(np.ceil((polygon[:, 1].min() - grid.y_range[0]) / size - 0.5)) - 1
+    row1 = int(np.floor((polygon[:, 1].max() - grid.y_range[0]) / size - 0.5)) + 2
     col0, row0 = max(col0, 0), max(row0, 0)
     col1, row1 = min(col1, grid.nx), min(row1, grid.ny)
     if col0 >= col1 or row0 >= row1:
