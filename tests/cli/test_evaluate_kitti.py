@@ -190,3 +190,9 @@ def test_bad_inputs_give_one_error_line(real_data, tmp_path):
     assert_one_line_error(
         evaluate("--gt-root", gt_root, "--pred-dir", str(preds), "--classes", "Tram"), "Tram"
     )
+    split.write_bytes(b"\xff\xfe000001\n")  # not UTF-8
+    assert_one_line_error(
+        evaluate("--gt-root", gt_root, "--pred-dir", str(preds), "--split", str(split)),
+        "split.txt",
+        "not a text file",
+    )

@@ -64,3 +64,13 @@ def test_bad_file_is_one_error_line(tmp_path):
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "f0.npz" in lines[0]
+
+
+def test_truncated_file_is_one_error_line(tmp_path):
+    gt, pred = _scene(tmp_path)
+    data = (pred / "f0.npz").read_bytes()
+    (pred / "f0.npz").write_bytes(data[: len(data) // 2])  # a zip cut short (BadZipFile)
+    result = runner.invoke(app, ["evaluate", "masks", "--gt", str(gt), "--pred", str(pred)])
+    assert result.exit_code == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "f0.npz" in lines[0]

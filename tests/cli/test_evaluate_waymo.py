@@ -75,3 +75,13 @@ def test_bad_file_is_one_error_line(tmp_path):
     assert result.exit_code == 2
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1 and "seg_0001.npz" in lines[0] and "missing array" in lines[0]
+
+
+def test_iou_threshold_out_of_range_is_one_error_line(tmp_path):
+    _write(tmp_path / "gt", [BOX], [1.0], num_points=[100])
+    _write(tmp_path / "pred", [BOX], [0.9])
+    for value in ("70", "0", "-0.5"):
+        result = _invoke(tmp_path, "--iou", value)
+        assert result.exit_code == 2, result.output
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("error: ") and "--iou" in lines[0]

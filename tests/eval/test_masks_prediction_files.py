@@ -1,5 +1,7 @@
 """The prediction/GT frame-file format: round trips and one-line errors naming the file."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -85,6 +87,9 @@ def _corrupt(path, **changes):
         ({"format": np.array("other")}, "format is not"),
         ({"boxes": None}, "missing array 'boxes'"),
         ({"masks": np.zeros((3, 2), np.uint8)}, "packed bits"),
+        ({"difficulty": np.array([0, 3, 1])}, "'difficulty' must be"),  # would never be an FN
+        ({"frame_id": np.array(["a", "b"])}, "frame_id"),
+        ({"num_points": np.array([4, -3, 0])}, "'num_points' must be"),  # only -1 means unknown
     ],
 )
 def test_bad_file_names_the_file(tmp_path, changes, problem):
@@ -115,3 +120,35 @@ def test_pairing_requires_both_sides(tmp_path):
     write_frame(tmp_path / "pred" / "b.npz", _record("b"))
     gt, pred = pair_frames(tmp_path / "gt", tmp_path / "pred")
     assert [r.frame_id for r in gt] == [r.frame_id for r in pred] == ["a", "b"]
+
+
+@pytest.mark.parametrize("damage", ["truncate", "flip", "npy"])
+def test_damaged_npz_names_the_file(tmp_path, damage):
+    path = tmp_path / "damaged.npz"
+    write_frame(path, _record("a"))
+    data = bytearray(path.read_bytes())
+    if damage == "truncate":  # a write cut short: still starts like a zip, central directory gone
+        data = data[: len(data) // 2]
+    elif damage == "flip":  # one corrupted byte inside a compressed member (bad CRC or deflate)
+        data[len(data) // 3] ^= 0xFF
+    else:  # a lone array saved with np.save under the .npz name
+        np.save(tmp_path / "lone.npy", np.zeros(3))
+        data = (tmp_path / "lone.npy").read_bytes()
+    path.write_bytes(bytes(data))
+    with pytest.raises(DataFormatError, match="not a readable") as info:
+        read_frame(path)
+    assert str(info.value).startswith(str(path))
+
+
+def test_pairing_requires_one_class_list_over_the_split(tmp_path):
+    # The metrics read every label through the first frame's class_names: a frame with another
+    # list would be scored under the wrong class names.
+    (tmp_path / "gt").mkdir()
+    (tmp_path / "pred").mkdir()
+    for folder in ("gt", "pred"):
+        write_frame(tmp_path / folder / "a.npz", _record("a"))
+        other = dataclasses.replace(_record("b"), class_names=("truck", "car"))
+        write_frame(tmp_path / folder / "b.npz", other)
+    with pytest.raises(DataFormatError, match="class_names differ") as info:
+        pair_frames(tmp_path / "gt", tmp_path / "pred")
+    assert str(info.value).startswith(str(tmp_path / "gt" / "b.npz"))

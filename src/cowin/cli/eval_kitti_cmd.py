@@ -42,7 +42,11 @@ def _frame_ids(labels: Path, split: Path | None) -> list[str]:
         return available
     if not split.is_file():
         raise DataFormatError(split, "split file not found")
-    ids = [line.strip() for line in split.read_text().splitlines() if line.strip()]
+    try:
+        text = split.read_text()
+    except UnicodeDecodeError:
+        raise DataFormatError(split, "not a text file of frame ids") from None
+    ids = [line.strip() for line in text.splitlines() if line.strip()]
     known = set(available)
     missing = next((i for i in ids if i not in known), None)
     if missing is not None:

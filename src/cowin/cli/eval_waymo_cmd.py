@@ -38,9 +38,12 @@ def evaluate_waymo(
     iou: Annotated[float, typer.Option("--iou", help="IoU threshold (vehicles: 0.7).")] = 0.7,
 ) -> None:
     """Score boxes with the Waymo detection metric (Hungarian matching, heading accuracy)."""
+    from cowin.errors import CowinError
     from cowin.eval.prediction_files import pair_frames, require_heights
     from cowin.eval.waymo import waymo_metrics
 
+    if not 0.0 < iou <= 1.0:  # e.g. --iou 70 would silently match nothing
+        raise CowinError(f"--iou must lie in (0, 1], got {iou}")
     gt_frames, pred_frames = pair_frames(gt, pred)
     if mode == "3d":
         require_heights([*gt_frames, *pred_frames])

@@ -178,7 +178,7 @@ def load_annos(
         objects = read_label_file(path)
         if predictions and any(o.score is None for o in objects):
             index = next(i for i, o in enumerate(objects) if o.score is None)
-            lines = path.read_text().splitlines()
+            lines = path.read_text(errors="replace").splitlines()  # as read_label_file
             line = [n for n, text in enumerate(lines, 1) if text.strip()][index]
             raise DataFormatError(path, f"line {line}: a prediction needs a score (16th field)")
         annos.append(KittiAnnos.from_objects(objects))

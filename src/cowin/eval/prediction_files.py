@@ -9,7 +9,7 @@ key                dtype/shape  meaning
 =================  ===========  ================================================================
 ``format``         str ()       ``"cowin-bev-frame/1"``
 ``frame_id``       str ()       pairs a prediction file with its ground-truth file
-``class_names``    str (K,)     names of the label indices (must equal between pred and GT)
+``class_names``    str (K,)     names of the label indices (equal in all files of pred and GT)
 ``labels``         int64 (M,)   class index in ``[0, K)``
 ``scores``         float64 (M,) confidence in [0, 1]; ground truth stores 1.0
 ``boxes``          float64 (M,7) ``(x, y, z, dx, dy, dz, yaw)``, LiDAR frame, metres/radians;
@@ -29,6 +29,8 @@ key                dtype/shape  meaning
 Every reading error raises `DataFormatError` naming the file. See ``docs/prediction-format.md``.
 """
 
+import zipfile
+import zlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -133,6 +135,10 @@ def _per_instance(path: Path, data: dict[str, np.ndarray], count: int) -> dict[s
         if value.dtype.kind not in kind:
             raise DataFormatError(path, f"'{key}' has dtype {value.dtype}")
         out[key] = value.astype({"f": np.float64, "b": bool, "iu": np.int64}[kind])
+    if "difficulty" in out and not np.isin(out["difficulty"], (0, 1, 2)).all():
+        raise DataFormatError(path, "'difficulty' must be 0 (unset), 1 or 2")
+    if "num_points" in out and (out["num_points"] < -1).any():
+        raise DataFormatError(path, "'num_points' must be >= 0, or -1 for unknown")
     planar = out["boxes"][:, [0, 1, 3, 4, 6]]  # z and dz may be NaN (heights unknown)
     if not (np.isfinite(out["scores"]).all() and np.isfinite(planar).all()):
         raise DataFormatError(path, "scores and boxes (except z, dz) must be finite")
@@ -167,9 +173,14 @@ def read_frame(path: str | Path) -> FrameRecord:
     """Read one frame file; any problem raises `DataFormatError` naming ``path``."""
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as npz:
-            data = {key: npz[key] for key in npz.files}
-    except (OSError, ValueError, EOFError) as err:
+        # Our own handle: numpy leaks the one it opens when the zip turns out to be damaged.
+        with path.open("rb") as handle:
+            loaded = np.load(handle, allow_pickle=False)
+            if not isinstance(loaded, np.lib.npyio.NpzFile):  # a lone .npy array
+                raise ValueError("a single array, not an archive of named arrays")
+            with loaded as npz:
+                data = {key: npz[key] for key in npz.files}
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
         raise DataFormatError(path, f"not a readable .npz file ({err})") from None
     if str(_require(path, data, "format")) != FORMAT:
         raise DataFormatError(path, f"format is not '{FORMAT}'")
@@ -178,8 +189,11 @@ def read_frame(path: str | Path) -> FrameRecord:
     arrays = _per_instance(path, data, count) | _grid_maps(path, data, count)
     if count and (arrays["labels"].min() < 0 or arrays["labels"].max() >= len(class_names)):
         raise DataFormatError(path, f"labels must lie in [0, {len(class_names)})")
+    frame_id = _require(path, data, "frame_id")
+    if frame_id.shape != () or frame_id.dtype.kind != "U":
+        raise DataFormatError(path, "'frame_id' must be one string")
     return FrameRecord(
-        frame_id=str(_require(path, data, "frame_id")),
+        frame_id=str(frame_id),
         class_names=class_names,
         source=str(path),
         **arrays,
@@ -211,6 +225,7 @@ def pair_frames(
 
     Every ground-truth frame needs a prediction file (write one with zero instances for an empty
     frame) and every prediction file a ground-truth frame: a silent gap would change the metric.
+    All frames must share one ``class_names`` list (labels index it split-wide).
     """
     gt, pred = _read_dir(gt_dir), _read_dir(pred_dir)
     if not gt:
@@ -221,8 +236,11 @@ def pair_frames(
         )
         raise DataFormatError(path, f"no file with frame_id '{frame_id}' in {other}")
     ordered = sorted(gt)
+    first_path, first = gt[ordered[0]]
     for frame_id in ordered:
         (gt_path, gt_record), (pred_path, pred_record) = gt[frame_id], pred[frame_id]
+        if gt_record.class_names != first.class_names:  # the metrics index one class list
+            raise DataFormatError(gt_path, f"class_names differ from those of {first_path}")
         if gt_record.class_names != pred_record.class_names:
             raise DataFormatError(pred_path, f"class_names differ from those of {gt_path}")
         gt_shape, pred_shape = gt_record.grid_shape, pred_record.grid_shape
