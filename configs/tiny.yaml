@@ -1,4 +1,4 @@
-# A tiny Co-Win on a 6.4 m x 6.4 m ROI (a 32 x 32 BEV map, a few thousand parameters), for tests and
+# A tiny Co-Win on a 6.4 m x 6.4 m ROI (a 32 x 32 BEV map, about 120k parameters), for tests and
 # smoke runs; every stage is on, as in the full model.
 afn:
   x_range: [0.0, 6.4]

@@ -101,10 +101,23 @@ def test_kernels_run_under_bf16_autocast(kernel):
 def test_attention_flops_by_hand():
     # softmax: Q K^T and A V, 2 N S C each = 4 * 100 * 100 * 64
     assert attention_flops("softmax", queries=100, keys=100, dim=64, heads=2) == 2_560_000
-    # linear, D = 32: 4 (N + S) C D + 2 N C + S C = 4*200*64*32 + 2*100*64 + 100*64
-    assert attention_flops("linear", queries=100, keys=100, dim=64, heads=2) == 1_657_600
+    # linear, D = 32: 2 (N + S) C D + 2 N C + S C = 2*200*64*32 + 2*100*64 + 100*64
+    assert attention_flops("linear", queries=100, keys=100, dim=64, heads=2) == 838_400
     with pytest.raises(ValueError, match="unknown"):
         attention_flops("cosine", queries=1, keys=1, dim=1, heads=1)
+
+
+def test_linear_attention_flops_match_the_flop_counter():
+    # model-info's attention ratios must count what linear_attention really does: the counter
+    # sees every matrix product, i.e. all but the key sum (S C additions)
+    from torch.utils.flop_counter import FlopCounterMode
+
+    B, H, N, S, D = 1, 4, 30, 50, 16
+    q, k, v = torch.randn(B, H, N, D), torch.randn(B, H, S, D), torch.randn(B, H, S, D)
+    with FlopCounterMode(display=False) as counter:
+        linear_attention(q, k, v)
+    expected = attention_flops("linear", queries=N, keys=S, dim=H * D, heads=H)
+    assert counter.get_total_flops() == expected - S * H * D
 
 
 @pytest.mark.parametrize("kernel", [linear_attention, softmax_attention])

@@ -8,7 +8,7 @@ import torch
 
 import cowin.model
 from cowin.config import build_dataclass, read_yaml
-from cowin.errors import ConfigError
+from cowin.errors import ConfigError, CowinError
 from cowin.model import ModelConfig, build_model, check_model_config
 from cowin.structures import PointBatch
 
@@ -79,6 +79,12 @@ def test_empty_scans_and_a_scan_outside_the_roi(changes, training):
             for p in [preds, *preds.aux]:
                 assert torch.isfinite(p.mask_logits).all()
                 assert torch.isfinite(p.class_logits).all()
+
+
+def test_a_batch_of_no_scan_is_a_clear_error():
+    model = build(tiny_config()).eval()
+    with pytest.raises(CowinError, match="batch of >= 1 scans"):
+        model(PointBatch.from_list([]))
 
 
 @pytest.mark.parametrize("changes", [{}, BASELINE], ids=["cowin", "baseline"])

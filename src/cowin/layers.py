@@ -64,14 +64,16 @@ ATTENTION_KERNELS = {"linear": linear_attention, "softmax": softmax_attention}
 def attention_flops(kernel: str, *, queries: int, keys: int, dim: int, heads: int) -> int:
     """Multiply-add FLOPs (2 per MAC) of one attention call, projections excluded.
 
-    ``dim`` is the total width ``H * D``. Softmax: ``Q K^T`` and ``A V`` (4 N S C). Linear:
-    ``phi(K)^T V`` and ``phi(Q) (.)`` (4 S C D + 4 N C D) plus the normaliser (2 N C + S C).
+    ``dim`` is the total width ``H * D``. Softmax: ``Q K^T`` and ``A V`` (2 N S C each, 4 N S C).
+    Linear: ``phi(K)^T V`` (2 S C D) and ``phi(Q) (.)`` (2 N C D) plus the normaliser
+    (``phi(Q) . sum_j phi(K_j)``: 2 N C, and the key sum: S C); what `FlopCounterMode` counts for
+    `linear_attention`, except the key sum, which is no matrix product.
     """
     head_dim = dim // heads
     if kernel == "softmax":
         return 4 * queries * keys * dim
     if kernel == "linear":
-        return 4 * (queries + keys) * dim * head_dim + 2 * queries * dim + keys * dim
+        return 2 * (queries + keys) * dim * head_dim + 2 * queries * dim + keys * dim
     raise ValueError(f"unknown attention kernel {kernel!r}")
 
 

@@ -21,7 +21,7 @@ from cowin.decoder import DecoderConfig, MaskDecoder
 from cowin.decoder.mask_decoder import check_decoder_config
 from cowin.encoder.afn import AfnConfig, AfnEncoder
 from cowin.encoder.pillars import PillarsConfig, PointPillarsEncoder
-from cowin.errors import ConfigError
+from cowin.errors import ConfigError, CowinError
 from cowin.structures import PointBatch, Predictions
 
 BACKBONE_STRIDES = (2, 4, 8, 16)  # both backbones' F1..F4
@@ -83,6 +83,8 @@ class CowinModel(nn.Module):
         self.encoder, self.backbone, self.decoder = encoder, backbone, decoder
 
     def forward(self, points: PointBatch) -> Predictions:
+        if points.batch_size < 1:  # scans with no point are fine; a batch of no scan has no shape
+            raise CowinError(f"the model needs a batch of >= 1 scans, got {points.batch_size}")
         encoded = self.encoder(points)  # bev (B, C, Y, X), ggit (B, T, C2) | None
         features = self.backbone(encoded.bev, encoded.ggit)  # F1..F4: (B, C_l, Y / 2^l, X / 2^l)
         return self.decoder(features, encoded.bev, encoded.ggit)  # (B, Q, K+1), (B, Q, Y, X)

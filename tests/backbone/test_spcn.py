@@ -176,6 +176,7 @@ def test_attention_cost_counts_padding():
     cost = attention_cost(SpcnConfig(window=8, min_window=4), (200, 200))
     first = cost["stages"][0]  # F_1 100 x 100 in 8 x 8 windows: 13 x 13 windows, 104^2 tokens
     assert first["windows"] == 169 and first["padded_tokens"] == 104 * 104 - 100 * 100
-    # W = 64 = 2 D: both products cost the same 4 W^2 C; linear adds its normaliser 3 W C
-    extra = first["flops_kernel"] - first["flops_window_softmax"]
-    assert extra == 169 * 3 * 64 * 64
+    # W = 64 = 2 D: linear's two products cost 2 (W + W) C D = 2 W^2 C, half of softmax's
+    # 4 W^2 C, plus its normaliser 3 W C
+    assert first["flops_window_softmax"] == 169 * 4 * 64 * 64 * 64
+    assert first["flops_kernel"] == 169 * (2 * 64 * 64 * 64 + 3 * 64 * 64)

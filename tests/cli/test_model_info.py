@@ -106,3 +106,27 @@ def test_bad_configs_exit_2_with_one_error_line(tmp_path):
         app, ["model-info", "--config", str(write_tiny(tmp_path)), "--set", "spcn.windowz=3"]
     )
     assert unknown.exit_code == 2 and "error: " in unknown.stderr
+
+
+def test_softmax_attention_is_counted_on_the_cpu(tmp_path):
+    # torch has no FLOP formula for the CPU kernel of SDPA: without model-info's own, every
+    # softmax attention (decoder, GGIT cross-attention, the SPCN's softmax kernel) counted 0
+    path = write_tiny(tmp_path)
+
+    def backbone(kernel: str) -> tuple[int, dict]:
+        args = ["model-info", "--config", str(path), "--json", "--points", "300"]
+        result = CliRunner().invoke(app, [*args, "--set", f"spcn.attention={kernel}"])
+        assert result.exit_code == 0, result.output
+        info = json.loads(result.stdout)
+        return info["components"]["backbone"]["flops"], info["attention"]
+
+    linear, cost = backbone("linear")
+    softmax, _ = backbone("softmax")
+    # the window attention is all that differs; linear_attention's key sum is no matrix product
+    depths, dims = TINY["spcn"]["depths"], [8, 16, 32, 64]
+    expected = sum(
+        depth
+        * (s["flops_window_softmax"] - s["flops_kernel"] + s["windows"] * s["window"] ** 2 * dim)
+        for s, depth, dim in zip(cost["stages"], depths, dims, strict=True)
+    )
+    assert softmax - linear == expected

@@ -105,3 +105,24 @@ def test_default_init_samples_a_ring_around_the_reference():
     # point k of every head lies k+1 cells away along the head's direction, in the max-norm
     torch.testing.assert_close(offsets.abs().amax(-1)[:, :, 0], torch.ones(4, 2))
     torch.testing.assert_close(offsets.abs().amax(-1)[:, :, 1], torch.full((4, 2), 2.0))
+
+
+def test_an_offset_of_one_moves_one_cell_along_its_own_axis_on_a_non_square_level():
+    # offsets are in cells of the level, (x, y): x / X_l and y / Y_l, never swapped
+    Y, X = 3, 5
+    attn = MultiScaleDeformableAttention(2, 1, 1, 1).double()
+    rows, cols = torch.meshgrid(torch.arange(Y), torch.arange(X), indexing="ij")
+    value = torch.stack([cols, rows], -1).double().reshape(1, Y * X, 2) + 1.0  # 0 = outside
+    reference = cell_centres((Y, X), torch.device("cpu"), torch.float64)[None]
+    with torch.no_grad():
+        for proj in (attn.value_proj, attn.output_proj):
+            proj.weight.copy_(torch.eye(2))
+    for offset, (d_col, d_row) in (((1.0, 0.0), (1, 0)), ((0.0, 1.0), (0, 1))):
+        with torch.no_grad():
+            attn.sampling_offsets.bias.copy_(torch.tensor(offset))
+        out = attn(torch.zeros(1, Y * X, 2).double(), reference, value, [(Y, X)])[0]
+        moved_rows, moved_cols = rows.flatten() + d_row, cols.flatten() + d_col
+        inside = (moved_rows < Y) & (moved_cols < X)
+        expected = torch.stack([moved_cols, moved_rows], -1).double() + 1.0
+        torch.testing.assert_close(out[inside], expected[inside])
+        torch.testing.assert_close(out[~inside], torch.zeros_like(out[~inside]))

@@ -133,7 +133,8 @@ def test_masked_attention_changes_the_result_with_the_same_weights():
     with torch.no_grad():
         memory, pixel = masked.pixel_decoder(features, bev)
         embedding = masked.heads(masked.query_feat[None].expand(2, -1, -1))[1]
-        keep = attention_keep(embedding, pixel, memory[-1].shape[-2:])
+        # memory is coarsest first, and the first layer attends to memory[0]
+        keep = attention_keep(embedding, pixel, memory[0].shape[-2:])
         assert not keep.all()  # the precondition: the initial masks do exclude some cells
         assert not torch.allclose(
             plain(features, bev, ggit).class_logits, masked(features, bev, ggit).class_logits

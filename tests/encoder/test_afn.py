@@ -1,6 +1,7 @@
 """The AFN encoder end to end on a tiny config: shapes, empty scans, gradients, ablation, bf16."""
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -163,8 +164,10 @@ def test_config_validation_and_yaml_build() -> None:
     assert cfg.channels == 32 and cfg.grid_shape == (8, 400, 400)
     with pytest.raises(ConfigError, match="whole number"):
         AfnConfig(voxel_size=(0.3, 0.2, 0.5))
-    with pytest.raises(ConfigError, match="plane_channels"):
+    with pytest.raises(ConfigError, match=r"afn\.plane_channels"):  # the YAML key, not "encoder."
         AfnConfig(plane_channels=0)
+    with pytest.raises(ConfigError, match=r"afn\.trig_alpha_init must be finite"):
+        AfnConfig(trig_alpha_init=math.nan)
     with pytest.raises(ConfigError, match="low < high"):
         AfnConfig(z_range=(1.0, -3.0))
     with pytest.raises(ConfigError, match="not one of"):

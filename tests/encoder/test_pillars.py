@@ -70,6 +70,21 @@ def test_empty_scans_give_an_empty_canvas():
     assert torch.count_nonzero(mixed.bev[0]) == 0 and torch.count_nonzero(mixed.bev[1]) > 0
 
 
+def test_a_single_point_in_training_mode():
+    # BatchNorm1d cannot take a batch variance of one point: the running statistics are used
+    torch.manual_seed(0)
+    encoder = PointPillarsEncoder(SMALL).train()
+    one = torch.tensor([[1.0, 0.0, 0.0, 0.5]])
+    out = encoder(PointBatch.from_list([one, torch.zeros(0, 4)]))
+    assert out.bev.shape == (2, 6, 8, 8) and torch.isfinite(out.bev).all()
+    assert torch.count_nonzero(out.bev[1]) == 0
+    torch.testing.assert_close(encoder.net.norm.running_mean, torch.zeros(6))  # not updated
+    with torch.no_grad():  # the same as eval mode, which uses those statistics
+        torch.testing.assert_close(
+            out.bev, encoder.eval()(PointBatch.from_list([one, one[:0]])).bev
+        )
+
+
 def test_every_parameter_receives_a_gradient():
     torch.manual_seed(0)
     encoder = PointPillarsEncoder(SMALL)
@@ -82,5 +97,5 @@ def test_every_parameter_receives_a_gradient():
 def test_bad_grid_is_rejected():
     with pytest.raises(ConfigError, match="whole number"):
         PillarsConfig(cell_size=0.3)
-    with pytest.raises(ConfigError, match="out_channels"):
+    with pytest.raises(ConfigError, match=r"pillars\.out_channels"):
         PillarsConfig(out_channels=0)

@@ -1,6 +1,8 @@
 # ruff: noqa: N806  (STYLE.md 3.2: single capitals are dimension sizes from the glossary)
 """Voxelisation against a numpy reference, the flat-index round trip, empty scans, scatter."""
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -144,6 +146,9 @@ def test_grid_shape_and_bad_sizes() -> None:
         voxel_grid_shape(ROI, (0.3, 0.5, 1.0))
     with pytest.raises(ConfigError, match="positive"):
         voxel_grid_shape(ROI, (0.5, 0.0, 1.0))
+    endless = Roi(x_range=(0.0, math.inf), y_range=(-40.0, 40.0), z_range=(-3.0, 1.0))
+    with pytest.raises(ConfigError, match="whole number"):  # not an OverflowError
+        voxel_grid_shape(endless, (0.2, 0.2, 0.5))
 
 
 def test_voxelize_is_deterministic(rng: np.random.Generator) -> None:

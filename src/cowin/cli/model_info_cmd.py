@@ -1,12 +1,14 @@
 """``cowin model-info``: parameters and FLOPs per component, and the backbone's attention cost.
 
-FLOPs come from `torch.utils.flop_counter.FlopCounterMode` (matrix products and convolutions, 2 per
-multiply-add; element-wise work, norms and ``grid_sample`` are not counted) over one eval-mode
-forward of a synthetic scan: ``--points`` points (default 120,000, a real scan's size) drawn
-uniformly in the ROI, which occupies about as many voxels as points, an upper bound for a real
-scan of that size (the dense stages after the BEV scatter do not depend on the points at all).
-Eval mode means no aux masks (`MaskDecoder`). The transformer decoder's share is the decoder's
-minus the pixel decoder's and includes the heads and the mask products.
+FLOPs come from `torch.utils.flop_counter.FlopCounterMode` (matrix products, convolutions and
+scaled-dot-product attention, 2 per multiply-add; element-wise work, norms and ``grid_sample`` are
+not counted; torch has no formula for SDPA's CPU kernel, so `flop_counter` adds the one torch uses
+for the GPU kernels) over one eval-mode forward of a synthetic scan: ``--points`` points (default
+120,000, a real scan's size) drawn uniformly in the ROI, which occupies about as many voxels as
+points, an upper bound for a real scan of that size (the dense stages after the BEV scatter do
+not depend on the points at all). Eval mode means no aux masks (`MaskDecoder`). The transformer
+decoder's share is the decoder's minus the pixel decoder's and includes the heads and the mask
+products.
 """
 
 from pathlib import Path
@@ -30,10 +32,26 @@ def uniform_scan(roi: Any, count: int, seed: int = 0) -> Any:
     return low + unit * (high - low)
 
 
+def flop_counter(depth: int) -> Any:
+    """`FlopCounterMode` that also counts SDPA on the CPU (torch counts only its GPU kernels).
+
+    Without it every softmax attention of the model (the decoder's, the SPCN's GGIT
+    cross-attention, the softmax kernel of the SPCN) would count 0 FLOPs on the CPU.
+    """
+    import torch
+    from torch.utils.flop_counter import FlopCounterMode, sdpa_flop_count
+
+    def cpu_sdpa(query: Any, key: Any, value: Any, *args: Any, **kwargs: Any) -> int:
+        return sdpa_flop_count(query, key, value)  # (B, H, N, D) shapes: 4 N S H D per sample
+
+    cpu_op = getattr(torch.ops.aten, "_scaled_dot_product_flash_attention_for_cpu", None)
+    mapping = {} if cpu_op is None else {cpu_op: cpu_sdpa}  # the op's name since torch 2.2
+    return FlopCounterMode(display=False, depth=depth, custom_mapping=mapping)
+
+
 def component_counts(cfg: Any, points: int) -> dict[str, dict[str, int]]:
     """Params and FLOPs of encoder, backbone, pixel decoder and transformer decoder."""
     import torch
-    from torch.utils.flop_counter import FlopCounterMode
 
     from cowin.model import build_model
     from cowin.structures import PointBatch
@@ -42,7 +60,7 @@ def component_counts(cfg: Any, points: int) -> dict[str, dict[str, int]]:
     model = build_model(cfg).eval().requires_grad_(False)  # no autograd state while counting
     roi = cfg.afn.roi if cfg.encoder == "afn" else cfg.pillars.roi
     batch = PointBatch.from_list([uniform_scan(roi, points)])
-    counter = FlopCounterMode(display=False, depth=3)
+    counter = flop_counter(depth=3)
     with torch.no_grad(), counter:
         model(batch)
     flops = {name: sum(v.values()) for name, v in counter.get_flop_counts().items()}

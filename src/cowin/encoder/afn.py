@@ -25,6 +25,7 @@ skipped (``ggit`` is then ``None``). The BEV map is returned channels-last in me
 view of ``(B, Y, X, C)``), which the CPU convolutions prefer; use ``reshape``, not ``view``.
 """
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -90,16 +91,16 @@ class AfnConfig:
         )
         for name in positive:
             if getattr(self, name) < 1:
-                raise ConfigError(f"encoder.{name} must be >= 1, got {getattr(self, name)}")
+                raise ConfigError(f"afn.{name} must be >= 1, got {getattr(self, name)}")
         if self.density_window < 1 or self.density_window % 2 == 0:
-            raise ConfigError(f"encoder.density_window must be odd, got {self.density_window}")
+            raise ConfigError(f"afn.density_window must be odd, got {self.density_window}")
         if self.ground_iterations < 0:
-            raise ConfigError(
-                f"encoder.ground_iterations must be >= 0, got {self.ground_iterations}"
-            )
+            raise ConfigError(f"afn.ground_iterations must be >= 0, got {self.ground_iterations}")
         for name in ("ground_cell", "ground_inlier_threshold"):
             if not getattr(self, name) > 0:
-                raise ConfigError(f"encoder.{name} must be positive, got {getattr(self, name)}")
+                raise ConfigError(f"afn.{name} must be positive, got {getattr(self, name)}")
+        if not math.isfinite(self.trig_alpha_init):
+            raise ConfigError(f"afn.trig_alpha_init must be finite, got {self.trig_alpha_init}")
 
     @property
     def roi(self) -> Roi:

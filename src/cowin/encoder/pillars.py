@@ -17,6 +17,7 @@ scatter takes every point, so nothing is dropped at random and the result is det
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from jaxtyping import Float, Int
 from torch import Tensor, nn
 
@@ -40,7 +41,7 @@ class PillarsConfig:
 
     def __post_init__(self) -> None:
         if self.out_channels < 1:
-            raise ConfigError(f"encoder.out_channels must be >= 1, got {self.out_channels}")
+            raise ConfigError(f"pillars.out_channels must be >= 1, got {self.out_channels}")
         BevGrid.from_roi(self.roi, self.cell_size)  # raises ConfigError on a bad grid
 
     @property
@@ -99,6 +100,13 @@ class PillarFeatureNet(nn.Module):
     def forward(self, decorated: Float[Tensor, "N 9"]) -> Float[Tensor, "N C"]:
         if decorated.shape[0] == 0:  # no point in the ROI: BatchNorm has no statistics
             return decorated.new_zeros(0, self.norm.num_features)
+        if self.training and decorated.shape[0] == 1:
+            # one point in the whole batch has no batch variance (BatchNorm1d raises): normalise
+            # it with the running statistics, which it then does not update
+            norm = self.norm
+            normed = F.batch_norm(self.linear(decorated), norm.running_mean, norm.running_var,
+                                  norm.weight, norm.bias, training=False, eps=norm.eps)  # fmt: skip
+            return torch.relu(normed)
         return torch.relu(self.norm(self.linear(decorated)))
 
 

@@ -39,6 +39,8 @@ def _bins(low: float, high: float, size: float, axis: str) -> int:
     if not size > 0:
         raise ConfigError(f"voxel size along {axis} must be positive, got {size}")
     count = (high - low) / size
+    if not math.isfinite(count):  # an infinite ROI (round() would raise OverflowError)
+        raise ConfigError(f"{axis} extent {high - low} m is not a whole number of {size} m voxels")
     rounded = round(count)
     if rounded < 1 or not math.isclose(count, rounded, rel_tol=0.0, abs_tol=1e-6):
         raise ConfigError(f"{axis} extent {high - low} m is not a whole number of {size} m voxels")
