@@ -78,9 +78,11 @@ def test_kitti_round_trip_through_the_loader(tmp_path: Path) -> None:
     np.testing.assert_array_equal(loaded.points, scan.frame.points)
     expected = kitti_objects(scan)
     assert len(loaded.instances) == len(expected) > 0
-    truth = {i.class_name + str(np.round(i.box[:2], 1)): i for i in scan.frame.instances}
     for inst in loaded.instances:
-        original = truth[inst.class_name + str(np.round(inst.box[:2], 1))]
+        # The truth instance of that class nearest the loaded box (rounding to a key can split
+        # a box from itself at a rounding boundary).
+        same = [i for i in scan.frame.instances if i.class_name == inst.class_name]
+        original = min(same, key=lambda i: float(np.linalg.norm(i.box[:3] - inst.box[:3])))
         np.testing.assert_allclose(inst.box[:6], original.box[:6], atol=0.011)  # 2 decimals
         assert abs(math.remainder(inst.box[6] - original.box[6], 2 * math.pi)) < 0.011
         assert inst.occlusion == original.occlusion
@@ -228,3 +230,94 @@ def test_vehicle_points_lie_on_visible_unoccluded_surfaces() -> None:
     # Partly seen vehicles exist: some are occluded (KITTI level >= 1) yet have points.
     levels = [i.occlusion for i in scan.frame.instances if i.num_points and i.class_name == "Car"]
     assert any(level >= 1 for level in levels) and any(level == 0 for level in levels)
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--format", "kitti", "--scenes", "-3"], "must be >= 1"),
+        (["--format", "kitti", "--scenes", "1", "--scans-per-sequence", "0"], "must be >= 1"),
+        (["--format", "semantickitti", "--scenes", "2", "--sequences", "3"], "disagree"),
+        (["--format", "kitti", "--scenes", "1", "--out", "{file}/sub"], "not a directory"),
+    ],
+)
+def test_cli_bad_values_give_one_error_line(tmp_path: Path, extra: list[str], message: str) -> None:
+    (tmp_path / "file").write_text("x")
+    args = [a.replace("{file}", str(tmp_path / "file")) for a in extra]
+    if "--out" not in args:
+        args += ["--out", str(tmp_path / "o")]
+    result = CliRunner().invoke(app, ["generate", "--seed", "0", *args])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ")
+    assert message in lines[0].lower()
+    assert not (tmp_path / "o").exists()
+
+
+def test_kitti_splits_never_cut_a_scene(tmp_path: Path) -> None:
+    """With several scans per scene, train and val hold whole scenes (no near-duplicate frames
+    of one scene on both sides)."""
+    job = GenerateJob(format="kitti", out=tmp_path, scenes=3, scans=2, seed=2, config=SMALL)
+    prepare_output(tmp_path, "kitti", overwrite=False)
+    assert generate_dataset(job, progress=False) == 6
+    split = {
+        name: (tmp_path / "ImageSets" / f"{name}.txt").read_text().split()
+        for name in ("train", "val")
+    }
+    assert split["train"] == ["000000", "000001", "000002", "000003"]
+    assert split["val"] == ["000004", "000005"]
+
+
+def test_long_sequences_keep_traffic_and_people_around_the_ego() -> None:
+    """Moving vehicles near the ego do not run out during a sequence (oncoming ones pass by,
+    a parked ego sees traffic go by), and the sidewalks are as busy on a long street."""
+    from cowin.synth.world import build_scene
+
+    duration = 40.0
+    traffic = {0.0: 0, duration: 0}
+    people_per_km = {0.0: [], duration: []}
+    for seed in range(6):
+        for length in (0.0, duration):
+            scene = build_scene(np.random.default_rng(seed), length)
+            names = np.array(scene.actors.class_names)
+            people = np.isin(names, ["Pedestrian", "Cyclist"])
+            street = 260.0 + scene.ego_speed * length
+            people_per_km[length].append(people.sum() / street * 1000)
+            if length == 0.0:
+                continue
+            for t in (0.0, duration):
+                boxes, ego = scene.boxes_at(t), scene.ego_pose(t)[:3, 3]
+                near = np.abs(boxes[:, 0] - ego[0]) < 60.0
+                traffic[t] += int((near & scene.actors.moving & ~people).sum())
+    assert traffic[duration] >= 0.75 * traffic[0.0] > 0
+    ratio = np.mean(people_per_km[duration]) / np.mean(people_per_km[0.0])
+    assert 0.75 < ratio < 1.33
+
+
+def test_cli_write_failure_is_one_error_line(tmp_path: Path) -> None:
+    """A file where the layout needs a folder (kept by --overwrite, which only removes the
+    layout's folders) stops the run with one line, not a traceback."""
+    (tmp_path / "training").write_text("x")
+    args = ["--format", "kitti", "--out", str(tmp_path), "--scenes", "1", "--seed", "0"]
+    result = CliRunner().invoke(app, ["generate", *args, "--overwrite"])
+    assert result.exit_code == 2
+    assert "Traceback" not in result.output
+    assert result.output.count("error: ") == 1 and "cannot write" in result.output
+
+
+def test_vehicles_never_overlap_one_another() -> None:
+    """Parked and moving vehicles keep to their lanes: no vehicle drives through another (a
+    truck parked in a 2.2 m parking lane used to reach into the traffic)."""
+    from cowin.geometry.iou import bev_intersection
+    from cowin.synth.world import build_scene
+
+    for seed in range(12):
+        scene = build_scene(np.random.default_rng(seed), 10.0)
+        vehicle = np.isin(np.array(scene.actors.class_names), ["Car", "Van", "Truck"])
+        for t in (0.0, 5.0, 10.0):
+            boxes = scene.boxes_at(t)[vehicle]
+            ego_x = scene.ego_pose(t)[0, 3]
+            bev = boxes[np.abs(boxes[:, 0] - ego_x) < 80.0][:, [0, 1, 3, 4, 6]]
+            overlap = bev_intersection(bev, bev)
+            np.fill_diagonal(overlap, 0.0)
+            assert overlap.max(initial=0.0) < 0.01, (seed, t)

@@ -73,3 +73,16 @@ def test_sensor_boxes_undo_the_pose() -> None:
     )
     box = sensor_boxes(world, pose)[0]
     np.testing.assert_allclose(box, [10.0, 0.0, -0.73, 4.0, 2.0, 1.5, 0.1], atol=1e-9)
+
+
+def test_vehicle_parts_stay_inside_the_labelled_box() -> None:
+    """The labelled box is the tight box of the parts, short trucks included."""
+    from cowin.synth.shapes import sample_shape, vehicle_shape
+
+    rng = np.random.default_rng(0)
+    shapes = [vehicle_shape("Truck", np.array([4.0, 2.5, 3.0]), 0.3)]
+    shapes += [sample_shape(name, rng) for name in ("Car", "Van", "Truck") for _ in range(300)]
+    for shape in shapes:
+        extent = np.abs(shape.parts.centre) + shape.parts.half  # every part has yaw 0
+        assert np.all(extent <= shape.size / 2 + 1e-9), shape.class_name
+        np.testing.assert_allclose(extent.max(axis=0), shape.size / 2)

@@ -39,6 +39,8 @@ def generate(
     kitti = format is OutputFormat.kitti
     if kitti and sequences is not None:
         raise CowinError("--sequences applies to --format semantickitti; use --scenes for kitti")
+    if sequences is not None and scenes is not None and sequences != scenes:
+        raise CowinError(f"--scenes {scenes} and --sequences {sequences} disagree; give one")
     count = scenes if kitti or sequences is None else sequences
     if count is None:
         raise CowinError("give --scenes (or --sequences for semantickitti)")
@@ -48,5 +50,8 @@ def generate(
     if workers < 1:
         raise CowinError(f"--workers must be >= 1, got {workers}")
     prepare_output(out, job.format, overwrite)
-    written = generate_dataset(job, workers=workers)
+    try:
+        written = generate_dataset(job, workers=workers)
+    except OSError as err:  # disk full, a file where a layout folder should be, ...
+        raise CowinError(f"{err.filename or out}: cannot write: {err.strerror or err}") from None
     typer.echo(f"wrote {written} scans to {out}")

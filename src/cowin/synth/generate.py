@@ -48,13 +48,18 @@ def prepare_output(out: Path, fmt: Format, overwrite: bool) -> None:
     """Refuse a non-empty folder unless ``overwrite``; then clear only the layout's own folders."""
     if out.exists() and not out.is_dir():
         raise CowinError(f"{out}: exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        if not overwrite:
-            raise CowinError(f"{out}: output folder is not empty (pass --overwrite to replace it)")
-        for name in _OWNED[fmt]:
-            if (out / name).is_dir():
-                shutil.rmtree(out / name)
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        if out.is_dir() and any(out.iterdir()):
+            if not overwrite:
+                raise CowinError(
+                    f"{out}: output folder is not empty (pass --overwrite to replace it)"
+                )
+            for name in _OWNED[fmt]:
+                if (out / name).is_dir():
+                    shutil.rmtree(out / name)
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:  # a parent that is a file, no permission, a read-only disk, ...
+        raise CowinError(f"{out}: cannot create the output folder: {err.strerror}") from None
 
 
 def write_scene(job: GenerateJob, index: int, on_scan: Callable[[], None] | None = None) -> int:
@@ -103,5 +108,5 @@ def generate_dataset(job: GenerateJob, *, workers: int = 1, progress: bool = Tru
                     written += count
                     bar.update(count)
     if job.format == "kitti":
-        write_kitti_splits(job.out, [f"{i:06d}" for i in range(total)])
+        write_kitti_splits(job.out, [f"{i:06d}" for i in range(total)], job.scans)
     return written

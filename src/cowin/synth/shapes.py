@@ -2,7 +2,8 @@
 
 Each shape is a set of solids in the object's own frame (x along the heading, z up, origin at the
 centre of its 3D box), so the labelled box ``(l, w, h)`` is exactly the tight box of the parts
-and the complete BEV footprint is the box rectangle (the body spans the full length and width).
+and the complete BEV footprint is the box rectangle (the body spans the full length and width);
+a cyclist's box keeps the sampled width (handlebars), wider than its bicycle and rider.
 
 Size distributions: the class means are KITTI's training-set mean sizes ``(l, w, h)`` as
 published with Frustum PointNets (Qi et al., CVPR 2018, ``g_type_mean_size`` in its
@@ -67,11 +68,12 @@ def _box(x0: float, x1: float, y0: float, y1: float, z0: float, z1: float) -> li
 
 
 def _wheels(length: float, width: float, axles: list[float], radius: float) -> list[list[float]]:
-    """Wheels as boxes at each axle (fractions of the length), slightly inside the body sides."""
+    """Wheels as boxes at each axle (fractions of the length), slightly inside the body sides;
+    an axle is moved in where its wheel would stick out of the body (short trucks)."""
     tyre = 0.22
     rows = []
     for axle in axles:
-        x = axle * length / 2
+        x = float(np.clip(axle * length / 2, radius - length / 2, length / 2 - radius))
         for side in (1.0, -1.0):
             y_out = side * (width / 2 - 0.03)
             y_in = y_out - side * tyre

@@ -1,19 +1,21 @@
 """Where the actors go: parked rows along the curbs, parking lots, lane traffic and distractors.
 
-Parked vehicles stand in rows with small gaps (0.4-1.8 m), so neighbours occlude each other
+Parked cars and vans stand in rows with small gaps (0.4-1.8 m), so neighbours occlude each other
 heavily; lot rows are perpendicular to the street, 2.6 m slots, three quarters occupied. Moving
-vehicles drive in the travel lanes, one speed per lane (so nobody collides), and the vehicles in
-the ego's own lane keep the ego's speed. Pedestrians and cyclists use the sidewalks.
+vehicles (trucks too) drive inside the travel lanes, one speed per lane (so nobody collides, and
+no one drives through a parked vehicle), and the vehicles in the ego's own lane keep the ego's
+speed. Pedestrians and cyclists use the sidewalks.
 
 Class mix of vehicles: about 86 % Car, 10 % Van, 4 % Truck, close to the label counts of the KITTI
 training set (28.7k Car, 2.9k Van, 1.1k Truck; Geiger et al., CVPR 2012).
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from cowin.synth.layout import LOT_DEPTH, Side, Street
+from cowin.synth.layout import LANE_WIDTH, LOT_DEPTH, PARKING_WIDTH, Side, Street
 from cowin.synth.primitives import Solids, concat_solids
 from cowin.synth.scene import Actors
 from cowin.synth.shapes import SEMANTIC_MOVING, SEMANTIC_STATIC, Shape, sample_shape
@@ -37,16 +39,18 @@ def _vehicle(rng: np.random.Generator, trucks: bool = True) -> Shape:
 
 
 def parked_row(rng: np.random.Generator, street: Street, side: Side) -> list[Spawn]:
-    """Vehicles nose to tail in the parking lane, facing the side's driving direction."""
+    """Cars and vans nose to tail in the parking lane, facing the side's driving direction; each
+    stays inside the lane (a truck would not fit: it would reach into the traffic)."""
     out, x = [], street.x_min + rng.uniform(0, 5)
     heading = 0.0 if side.sign < 0 else np.pi
     while x < street.x_max:
         if rng.random() < 0.12:
             x += rng.uniform(4.0, 12.0)
             continue
-        shape = _vehicle(rng)
+        shape = _vehicle(rng, trucks=False)
         length, width = shape.size[0], shape.size[1]
-        y = side.sign * (side.road_edge - width / 2 - rng.uniform(0.1, 0.4))
+        gap = min(rng.uniform(0.1, 0.4), max(PARKING_WIDTH - width, 0.0))  # from the curb
+        y = side.sign * (side.road_edge - width / 2 - gap)
         out.append(
             Spawn(shape=shape, x=x + length / 2, y=y, yaw=heading + rng.normal(0, 0.02), speed=0.0)
         )
@@ -76,9 +80,18 @@ def lot_rows(rng: np.random.Generator, street: Street, side: Side) -> list[Spawn
 
 
 def lane_traffic(
-    rng: np.random.Generator, street: Street, ego_x: float, ego_lane: float, ego_speed: float
+    rng: np.random.Generator,
+    street: Street,
+    ego_x: float,
+    ego_lane: float,
+    ego_speed: float,
+    duration: float = 0.0,
 ) -> list[Spawn]:
-    """Vehicles in every travel lane, one speed per lane; the ego lane keeps clear of the ego."""
+    """Vehicles in every travel lane, one speed per lane; the ego lane keeps clear of the ego.
+
+    A lane's vehicles are spread over the street and, beyond it, over the stretch that drifts
+    past the ego in ``duration`` seconds, so the lanes around the ego stay busy all along a
+    sequence (oncoming traffic keeps coming, a parked ego sees traffic go by)."""
     out = []
     for side in (street.right, street.left):
         for lane in range(side.lanes):
@@ -90,16 +103,18 @@ def lane_traffic(
             else:
                 speed = rng.uniform(6.0, 14.0)
             heading = 0.0 if side.sign < 0 else np.pi
-            x = street.x_min + rng.uniform(0, 20)
-            while x < street.x_max:
+            drift = (ego_speed - speed * math.cos(heading)) * duration  # ego relative to lane
+            x = street.x_min + min(drift, 0.0) + rng.uniform(0, 20)
+            while x < street.x_max + max(drift, 0.0):
                 shape = _vehicle(rng)
                 centre = x + shape.size[0] / 2
                 if y != ego_lane or abs(centre - ego_x) > shape.size[0] / 2 + 8.0:
+                    room = max((LANE_WIDTH - shape.size[1]) / 2 - 0.1, 0.0)  # stay in the lane
                     out.append(
                         Spawn(
                             shape=shape,
                             x=centre,
-                            y=y + rng.normal(0, 0.15),
+                            y=y + float(np.clip(rng.normal(0, 0.15), -room, room)),
                             yaw=heading,
                             speed=speed,
                         )
@@ -109,10 +124,12 @@ def lane_traffic(
 
 
 def sidewalk_people(rng: np.random.Generator, street: Street, side: Side) -> list[Spawn]:
-    """Pedestrians (standing or walking) and cyclists on the sidewalk: distractors."""
+    """Pedestrians (standing or walking) and cyclists on the sidewalk: distractors, about 6 and
+    1.5 per side on every 260 m of street (the street around one scan)."""
     out = []
+    per_scan_street = (street.x_max - street.x_min) / 260.0
     for name, rate, speed in (("Pedestrian", 6.0, 1.3), ("Cyclist", 1.5, 4.0)):
-        for _ in range(rng.poisson(rate)):
+        for _ in range(rng.poisson(rate * per_scan_street)):
             y = side.sign * (side.road_edge + rng.uniform(0.6, side.sidewalk - 0.4))
             moving = name == "Cyclist" or rng.random() < 0.5
             out.append(

@@ -3,9 +3,9 @@
 Per point: the SemanticKITTI raw id and the instance id (actor index + 1; 0 for stuff), packed into
 the uint32 label. Per object: its 3D box and complete footprint from the true shape (the box is the
 tight box of the parts), the observed footprint (convex hull of its points), the points it got,
-KITTI's occlusion level (0 / 1 / 2 where at least 80 % / 40 % / some of the rays that would hit the
-object with nothing else in the world do hit it first; 3 when no ray reaches it) and truncation
-(the part of its projected image box that falls outside image_2).
+KITTI's occlusion level (0 / 1 / 2 where at least 80 % / at least 40 % / less of the rays that
+would hit the object with nothing else in the world do hit it first; 3 when no ray reaches it) and
+truncation (the part of its projected image box that falls outside image_2).
 """
 
 import math

@@ -52,7 +52,7 @@ def build_scene(
         if side.zone == "lot":
             spawns += lot_rows(rng, street, side)
         spawns += sidewalk_people(rng, street, side)
-    spawns += lane_traffic(rng, street, 0.0, ego_y, speed)
+    spawns += lane_traffic(rng, street, 0.0, ego_y, speed, duration)
     return Scene(
         ground=ground,
         static=concat_solids(static),

@@ -57,9 +57,11 @@ def write_kitti_scan(root: str | Path, frame_id: str, scan: SyntheticScan) -> No
     write_kitti_sample(root, frame_id, scan.frame.points, kitti_objects(scan), scan.frame.calib)
 
 
-def write_kitti_splits(root: str | Path, frame_ids: list[str]) -> None:
-    """``ImageSets``: the first half of the frames is ``train``, the rest ``val``."""
-    half = (len(frame_ids) + 1) // 2
+def write_kitti_splits(root: str | Path, frame_ids: list[str], scans_per_scene: int = 1) -> None:
+    """``ImageSets``: the frames of the first half of the scenes are ``train``, the rest ``val``
+    (``frame_ids`` in scene order, ``scans_per_scene`` each: no scene is in both splits)."""
+    scenes = len(frame_ids) // scans_per_scene
+    half = (scenes + 1) // 2 * scans_per_scene
     write_image_sets(
         root, {"train": frame_ids[:half], "val": frame_ids[half:], "trainval": frame_ids}
     )
