@@ -236,11 +236,20 @@ def read_top_pixel_pose(
 
 
 def read_points(
-    root: Path, context: str, stamp: int, *, returns: tuple[int, ...] = (1, 2)
+    root: Path,
+    context: str,
+    stamp: int,
+    *,
+    returns: tuple[int, ...] = (1, 2),
+    frame_pose: Float[np.ndarray, "4 4"] | None = None,
 ) -> tuple[Float32[np.ndarray, "N 4"], Int[np.ndarray, " N"]]:
-    """All lasers' points of one frame (vehicle frame) and the laser name of each point."""
+    """All lasers' points of one frame (vehicle frame) and the laser name of each point.
+
+    ``frame_pose`` (world-from-vehicle) is read from ``vehicle_pose`` unless the caller has it.
+    """
     calibs = read_calibrations(root, context)
-    frame_pose = read_frame_pose(root, context, stamp)
+    if frame_pose is None:
+        frame_pose = read_frame_pose(root, context, stamp)
     pixel_pose = read_top_pixel_pose(root, context, stamp)
     path = component_path(root, "lidar", context)
     columns = [LASER] + [
@@ -285,7 +294,8 @@ def load_waymo_frame(
     root = Path(root)
     index = index or WaymoIndex.build(root)
     context, stamp = index.resolve(str(frame_id))
-    points, _ = read_points(root, context, stamp)
+    pose = read_frame_pose(root, context, stamp)
+    points, _ = read_points(root, context, stamp, frame_pose=pose)
     if not np.isfinite(points).all():  # NaN/Inf pixels: dropped with a warning, as for KITTI
         points = points[finite_rows(component_path(root, "lidar", context), points)]
     boxes = read_boxes(root, context, stamp)
@@ -315,7 +325,7 @@ def load_waymo_frame(
         points=points,
         instances=instances,
         sequence=context,
-        pose=read_frame_pose(root, context, stamp),
+        pose=pose,
         sources=sources,
     )
 
