@@ -96,3 +96,24 @@ def test_bad_overrides_are_config_errors() -> None:
         apply_overrides({"inner": {"size": 3}}, ["inner.size.x=1"])
     with pytest.raises(ConfigError, match="not valid YAML"):
         apply_overrides({}, ["name=[unclosed"])
+
+
+def test_exponent_without_a_dot_gets_a_hint(tmp_path: Path) -> None:
+    path = tmp_path / "lr.yaml"
+    path.write_text("inner:\n  ratio: 1e-3\n")  # PyYAML: the string '1e-3'
+    with pytest.raises(ConfigError, match=r"write it with a dot, e\.g\. 1\.0e-3"):
+        load(Outer, path)
+    path.write_text("inner:\n  ratio: 1.0e-3\n")
+    assert load(Outer, path).inner.ratio == pytest.approx(1e-3)
+
+
+def test_non_string_keys_are_reported_not_crashed(tmp_path: Path) -> None:
+    path = tmp_path / "keys.yaml"
+    path.write_text("1: 2\nzeta: 3\n")
+    with pytest.raises(ConfigError, match="config keys must be names, got 1"):
+        load(Outer, path)
+    path.write_text("inner:\n  true: 3\n")  # nested, and YAML's boolean key
+    with pytest.raises(ConfigError, match="config keys must be names, got True"):
+        load(Outer, path)
+    with pytest.raises(ConfigError, match="unknown config key"):
+        build_dataclass(Outer, {"zeta": 3})

@@ -19,6 +19,17 @@ from cowin.errors import ConfigError
 T = TypeVar("T")
 
 
+def _float_text_hint(value: Any) -> str:
+    """PyYAML reads ``1e-3`` (no dot) as text, a classic trap: say how to write it."""
+    if isinstance(value, str):
+        try:
+            float(value)
+        except ValueError:
+            return ""
+        return " (YAML reads it as text: write it with a dot, e.g. 1.0e-3)"
+    return ""
+
+
 def _convert(value: Any, annotation: Any, where: str) -> Any:
     """Check ``value`` against ``annotation`` and convert lists/dicts into the declared types."""
     origin = get_origin(annotation)
@@ -61,7 +72,8 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
         )
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ConfigError(f"{where}: expected a number, got {value!r}")
+            hint = _float_text_hint(value)
+            raise ConfigError(f"{where}: expected a number, got {value!r}{hint}")
         return float(value)
     if annotation is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -82,7 +94,7 @@ def build_dataclass(cls: type[T], data: dict[str, Any], where: str = "") -> T:
     """Build ``cls`` from a mapping: unknown keys and type mismatches raise `ConfigError`."""
     hints = get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
-    unknown = sorted(set(data) - names)
+    unknown = sorted(str(key) for key in set(data) - names)
     if unknown:
         prefix = f"{where}." if where else ""
         raise ConfigError(f"unknown config key(s): {', '.join(prefix + k for k in unknown)}")
@@ -116,7 +128,17 @@ def _read_mapping(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not valid YAML ({err.__class__.__name__})") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a mapping")
+    _check_keys(path, data)
     return data
+
+
+def _check_keys(path: Path, data: Any) -> None:
+    """Config keys are field names: a key such as ``1:`` or ``true:`` is an error naming it."""
+    if isinstance(data, dict):
+        for key, value in data.items():
+            if not isinstance(key, str):
+                raise ConfigError(f"{path}: config keys must be names, got {key!r}")
+            _check_keys(path, value)
 
 
 def read_yaml(path: str | Path) -> dict[str, Any]:
