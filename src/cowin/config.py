@@ -90,6 +90,14 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
     raise ConfigError(f"{where}: unsupported config type {annotation!r}")
 
 
+def require_at_least_one(config: Any, section: str, names: tuple[str, ...]) -> None:
+    """Raise `ConfigError` naming ``section.name`` for each integer field below 1."""
+    for name in names:
+        value = getattr(config, name)
+        if value < 1:
+            raise ConfigError(f"{section}.{name} must be >= 1, got {value}")
+
+
 def build_dataclass(cls: type[T], data: dict[str, Any], where: str = "") -> T:
     """Build ``cls`` from a mapping: unknown keys and type mismatches raise `ConfigError`."""
     hints = get_type_hints(cls)

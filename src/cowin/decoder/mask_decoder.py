@@ -21,6 +21,7 @@ import torch
 from jaxtyping import Float
 from torch import Tensor, nn
 
+from cowin.config import require_at_least_one
 from cowin.decoder.heads import MaskHeads, attention_keep, mask_logits
 from cowin.decoder.pixel_decoder import PixelDecoder, flatten_map, sine_position, split_levels
 from cowin.decoder.transformer import DecoderLayer
@@ -69,9 +70,7 @@ def check_decoder_config(cfg: DecoderConfig, strides: list[int]) -> None:
         "pixel_ffn_dim",
         "mask_dim",
     )
-    for name in positive:
-        if getattr(cfg, name) < 1:
-            raise ConfigError(f"decoder.{name} must be >= 1, got {getattr(cfg, name)}")
+    require_at_least_one(cfg, "decoder", positive)
     if cfg.hidden_dim % cfg.heads:
         raise ConfigError(
             f"decoder.hidden_dim {cfg.hidden_dim} is not divisible by heads {cfg.heads}"

@@ -33,6 +33,7 @@ import torch
 from jaxtyping import Float, Int
 from torch import Tensor, nn
 
+from cowin.config import require_at_least_one
 from cowin.encoder.fusion import GeometricAxisFusion, VarianceScope
 from cowin.encoder.ggit import GgitGenerator
 from cowin.encoder.height import BandWeighting, height_encoding
@@ -89,9 +90,7 @@ class AfnConfig:
             "ggit_cluster_grid",
             "ggit_density_peaks",
         )
-        for name in positive:
-            if getattr(self, name) < 1:
-                raise ConfigError(f"afn.{name} must be >= 1, got {getattr(self, name)}")
+        require_at_least_one(self, "afn", positive)
         if self.density_window < 1 or self.density_window % 2 == 0:
             raise ConfigError(f"afn.density_window must be odd, got {self.density_window}")
         if self.ground_iterations < 0:
