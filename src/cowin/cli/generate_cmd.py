@@ -34,7 +34,12 @@ def generate(
     overwrite: Annotated[bool, typer.Option(help="Replace the layout's folders in --out.")] = False,
 ) -> None:
     """Generate a physically ray-cast synthetic street dataset (see docs/synthetic.md)."""
-    from cowin.synth.generate import GenerateJob, generate_dataset, prepare_output
+    from cowin.synth.generate import (
+        GenerateJob,
+        check_workers,
+        generate_dataset,
+        prepare_output,
+    )
 
     kitti = format is OutputFormat.kitti
     if kitti and sequences is not None:
@@ -46,9 +51,8 @@ def generate(
         raise CowinError("give --scenes (or --sequences for semantickitti)")
     scans = scans_per_sequence if scans_per_sequence is not None else (1 if kitti else 10)
     job = GenerateJob(format=format.value, out=out, scenes=count, scans=scans, seed=seed)
-    job.check()
-    if workers < 1:
-        raise CowinError(f"--workers must be >= 1, got {workers}")
+    job.check()  # generate_dataset checks again, but the output folder must not be touched first
+    check_workers(workers)
     prepare_output(out, job.format, overwrite)
     try:
         written = generate_dataset(job, workers=workers)

@@ -87,13 +87,17 @@ def _write_scene_task(job: GenerateJob, index: int) -> int:
     return write_scene(job, index)
 
 
+def check_workers(workers: int) -> None:
+    if workers < 1:
+        raise CowinError(f"--workers must be >= 1, got {workers}")
+
+
 def generate_dataset(job: GenerateJob, *, workers: int = 1, progress: bool = True) -> int:
     """Write the whole dataset of ``job`` (the output folder must be prepared); returns scans."""
     from tqdm import tqdm
 
     job.check()
-    if workers < 1:
-        raise CowinError(f"--workers must be >= 1, got {workers}")
+    check_workers(workers)
     total = job.scenes * job.scans
     written = 0
     with tqdm(total=total, unit="scan", disable=not progress, desc="generate") as bar:
