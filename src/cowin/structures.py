@@ -57,23 +57,48 @@ class FeatureSpec:
 
 @dataclass(frozen=True)
 class Predictions:
-    """Decoder outputs after one layer; the last layer's carries the others in ``aux`` (§3.3).
+    """Decoder outputs after one layer; the last layer's carries the earlier ones in ``aux`` (§3.3).
 
-    ``class_logits``: ``(B, Q, K+1)`` with index K = no object; ``mask_logits``: ``(B, Q, Y, X)`` at
-    the BEV map's resolution (pre-sigmoid).
+    ``class_logits``: ``(B, Q, K+1)`` with index K = no object. Masks are linear in the per-pixel
+    embedding (``M = m . PixelFeatures``), so a layer stores its ``mask_embedding (B, Q, E)`` and
+    all layers share one ``pixel_embedding (B, E, Y, X)``: the loss samples the embedding at its
+    points first and never builds the dense ``(B, Q, Y, X)`` masks; `mask_logits` builds them on
+    demand (inference, pictures). ``aux`` holds the earlier layers' outputs, the prediction from
+    the initial queries first when the decoder supervises it; each has an empty ``aux``.
     """
 
     class_logits: Float[Tensor, "B Q K1"]
-    mask_logits: Float[Tensor, "B Q Y X"]
+    mask_embedding: Float[Tensor, "B Q E"]
+    pixel_embedding: Float[Tensor, "B E Y X"]
     aux: list["Predictions"] = field(default_factory=list)
+
+    @property
+    def mask_logits(self) -> Float[Tensor, "B Q Y X"]:
+        """Dense pre-sigmoid masks at the BEV map's resolution (one matrix product per call)."""
+        return torch.einsum("bqe,beyx->bqyx", self.mask_embedding, self.pixel_embedding)
+
+    @property
+    def layers(self) -> list["Predictions"]:
+        """Every supervised prediction, earliest first, this (last) one at the end."""
+        return [*self.aux, self]
 
 
 @dataclass(frozen=True)
 class Targets:
-    """Ground truth of one sample: ``labels (M,)`` class indices and ``masks (M, Y, X)``."""
+    """Ground truth of one sample on the model's BEV grid.
+
+    ``labels (M,)`` class indices in ``[0, K)``; ``masks (M, Y, X)`` instance footprints;
+    ``ignore (Y, X)`` cells that are not labelled (outside a camera's view, DontCare, Waymo
+    no-label zones): the mask loss leaves them out, and so does evaluation (as crowd regions).
+    """
 
     labels: Int[Tensor, " M"]
     masks: Bool[Tensor, "M Y X"]
+    ignore: Bool[Tensor, "Y X"]
+
+    @property
+    def num_instances(self) -> int:
+        return int(self.labels.shape[0])
 
     def to(self, device: torch.device | str) -> "Targets":
-        return Targets(self.labels.to(device), self.masks.to(device))
+        return Targets(self.labels.to(device), self.masks.to(device), self.ignore.to(device))

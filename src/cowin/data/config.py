@@ -1,0 +1,106 @@
+"""The configs of the data side of training: which data, targets and augmentation (§4.1).
+
+Typed sections of the experiment config (`cowin.experiment.ExperimentConfig`): ``data``,
+``targets`` and ``augment``. Each is consumed by one module: `cowin.data.dataset`,
+`cowin.data.targets` and `cowin.data.augment`.
+"""
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+from cowin.errors import ConfigError
+
+DataFormat = Literal["auto", "synthetic", "kitti", "semantickitti", "waymo"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class ClassGroup:
+    """One logit class and the dataset class names that map onto it."""
+
+    name: str
+    members: tuple[str, ...]
+
+
+# §4: Car, Van and Truck (KITTI, SemanticKITTI, the synthetic world) and Waymo's TYPE_VEHICLE are
+# one "vehicle" class.
+VEHICLE_GROUP = ClassGroup(name="vehicle", members=("Car", "Van", "Truck", "Vehicle"))
+
+
+@dataclass(frozen=True, kw_only=True)
+class SyntheticDataConfig:
+    """The synthetic world streamed on the fly: scene ``i`` of a split is seeded ``(seed, i)``."""
+
+    seed: int = 0  # training scenes; validation uses `cowin.data.dataset.SYNTHETIC_VAL_SEED`
+    train_scenes: int = 100_000  # distinct training scenes (an epoch walks them once)
+    val_scenes: int = 50
+    scans_per_scene: int = 1  # consecutive scans of one scene (10 Hz)
+
+
+@dataclass(frozen=True, kw_only=True)
+class DataConfig:
+    """Where samples come from and how they are split (scene-level) and loaded."""
+
+    format: DataFormat = "auto"  # auto: from the layout of the folder given to --data
+    root: str = ""  # the dataset folder; empty with format synthetic
+    train_split: str = "train"
+    val_split: str = "val"
+    val_frames: int = 0  # periodic validation on the first N val frames (0: all)
+    num_workers: int = 0  # DataLoader worker processes (0: load in the training process)
+    synthetic: SyntheticDataConfig = field(default_factory=SyntheticDataConfig)
+
+    def __post_init__(self) -> None:
+        if self.val_frames < 0 or self.num_workers < 0:
+            raise ConfigError("data.val_frames and data.num_workers must be >= 0")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TargetConfig:
+    """How a `Frame` becomes `Targets` on the model's BEV grid (§3.4)."""
+
+    classes: tuple[ClassGroup, ...] = (VEHICLE_GROUP,)
+    min_points: int = 1  # §4: every vehicle with at least one point in the ROI
+    # best: the loader's footprint (box for KITTI / Waymo / synthetic, complete for static
+    # SemanticKITTI vehicles, observed otherwise); box: the 3D box's footprint; observed: the
+    # scan's own footprint where the loader has one
+    footprint: Literal["best", "box", "observed"] = "best"
+    # KITTI labels only the camera's view: drop the points outside it (OpenPCDet) or keep them and
+    # ignore their cells in the loss
+    outside_view: Literal["drop", "ignore"] = "ignore"
+    ignore_dontcare: bool = True  # DontCare rows and Waymo no-label zones become ignore cells
+
+    def __post_init__(self) -> None:
+        if not self.classes:
+            raise ConfigError("targets.classes must name at least one class")
+        if self.min_points < 0:
+            raise ConfigError(f"targets.min_points must be >= 0, got {self.min_points}")
+
+    @property
+    def class_names(self) -> tuple[str, ...]:
+        return tuple(group.name for group in self.classes)
+
+
+@dataclass(frozen=True, kw_only=True)
+class GtSamplingConfig:
+    """OpenPCDet's ``gt_sampling``: paste vehicles from a database of other frames."""
+
+    enabled: bool = False
+    max_pasted: int = 10  # vehicles pasted per frame at most
+    database_frames: int = 200  # frames the database is built from (the training split's first)
+    min_points: int = 5  # a database vehicle needs at least this many points
+
+
+@dataclass(frozen=True, kw_only=True)
+class AugmentConfig:
+    """Training augmentation, applied to points and footprints before rasterising (§4.1).
+
+    Defaults follow MaskBEV (y-flip, +-5 deg, jitter, point drop) with OpenPCDet's scaling.
+    """
+
+    enabled: bool = True
+    rotation_deg: float = 5.0  # uniform in [-r, r] about z (OpenPCDet: 45)
+    flip_y: bool = True  # mirror across the x axis (y -> -y) with probability 0.5
+    scale: tuple[float, float] = (0.95, 1.05)
+    translation_std: tuple[float, float, float] = (0.0, 0.0, 0.0)  # metres
+    point_dropout: float = 0.0  # fraction of points dropped at random
+    jitter_std: float = 0.0  # metres of Gaussian noise on x, y, z
+    gt_sampling: GtSamplingConfig = field(default_factory=GtSamplingConfig)
