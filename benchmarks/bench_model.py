@@ -27,7 +27,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 SCAN = REPO.parent / "shared" / "data" / "real" / "kitti" / "training" / "velodyne" / "000008.bin"
-BASELINE = ["encoder=pillars", "backbone=resnet50", "decoder.use_ggit=false"]
+BASELINE = ["model.encoder=pillars", "model.backbone=resnet50", "model.decoder.use_ggit=false"]
 
 
 def ring_scan(count: int = 120_000):
@@ -59,23 +59,27 @@ def load_scan():
 def build(config: str, overrides: list[str]):
     import torch
 
-    from cowin.config import load
-    from cowin.model import ModelConfig, build_model
+    from cowin.experiment import load_experiment
+    from cowin.model import build_model
 
     torch.manual_seed(0)
-    return build_model(load(ModelConfig, config, overrides)).eval()
+    return build_model(load_experiment(config, overrides).model).eval()
 
 
 def stage_calls(model, points) -> dict:
-    """Each component fed with the previous one's real output, and the whole model."""
+    """Each component fed with the previous one's real output, and the whole model.
+
+    The decoder returns embeddings; the dense masks inference needs (`Predictions.mask_logits`)
+    are formed here too, so that the decoder's and the model's times stay those of a scan.
+    """
     enc = model.encoder(points)
     feats = model.backbone(enc.bev, enc.ggit)
     return {
         "encoder_s": lambda: model.encoder(points),
         "backbone_s": lambda: model.backbone(enc.bev, enc.ggit),
         "pixel_decoder_s": lambda: model.decoder.pixel_decoder(feats, enc.bev),
-        "decoder_s": lambda: model.decoder(feats, enc.bev, enc.ggit),
-        "model_s": lambda: model(points),
+        "decoder_s": lambda: model.decoder(feats, enc.bev, enc.ggit).mask_logits,
+        "model_s": lambda: model(points).mask_logits,
     }
 
 
@@ -168,7 +172,9 @@ def main() -> None:
     parser.add_argument("--no-bf16", action="store_true", help="skip the bf16 autocast runs")
     parser.add_argument("--child", choices=["times", "memory"], help=argparse.SUPPRESS)
     parser.add_argument("--bf16", action="store_true", help=argparse.SUPPRESS)
-    parser.add_argument("--set", action="append", default=[], help="extra override key=value")
+    parser.add_argument(
+        "--set", action="append", default=[], help="override, e.g. model.afn.channels=32"
+    )
     args = parser.parse_args()
     if args.child == "times":
         print(json.dumps(measure_times(args.config, args.set, args.bf16, args.repeats)))

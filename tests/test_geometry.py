@@ -7,6 +7,7 @@ from shapely.geometry import Polygon
 from cowin.errors import ConfigError
 from cowin.geometry import (
     BevGrid,
+    GridConfig,
     Roi,
     bev_corners,
     bev_intersection,
@@ -60,6 +61,22 @@ def test_grid_rejects_non_divisible_extent() -> None:
     for bad in [(0.0, float("inf")), (float("nan"), 1.0)]:
         with pytest.raises(ConfigError, match="not finite"):
             BevGrid(x_range=bad, y_range=(0.0, 1.0), cell_size=0.5)
+
+
+def test_grid_config_is_one_roi_and_square_cells() -> None:
+    grid = GridConfig()  # KITTI, Fig. 3
+    assert grid.bev == BevGrid(x_range=(0.0, 80.0), y_range=(-40.0, 40.0), cell_size=0.2)
+    assert grid.bev.shape == (400, 400) and grid.roi.z_range == (-3.0, 1.0)
+    bad = [
+        ({"cell_size": 0.3}, r"model\.grid\.x_range: .* whole number"),
+        ({"y_range": (0.0, 1.1)}, r"model\.grid\.y_range: .* whole number"),
+        ({"cell_size": 0.0}, r"model\.grid\.cell_size must be positive"),
+        ({"z_range": (1.0, -3.0)}, r"model\.grid\.z_range must be .* low < high"),
+        ({"x_range": (0.0, float("inf"))}, r"model\.grid\.x_range must be finite"),
+    ]
+    for change, message in bad:
+        with pytest.raises(ConfigError, match=message):
+            GridConfig(**change)
 
 
 def test_roi_is_strict() -> None:

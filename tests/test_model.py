@@ -1,6 +1,5 @@
 """The whole network on a tiny 32 x 32 BEV: shapes, empty scans, gradients, determinism, checks."""
 
-import dataclasses
 from pathlib import Path
 
 import pytest
@@ -9,11 +8,12 @@ import torch
 import cowin.model
 from cowin.config import build_dataclass, read_yaml
 from cowin.errors import ConfigError, CowinError
-from cowin.model import ModelConfig, build_model, check_model_config
+from cowin.model import ModelConfig, bev_grid, build_model, check_model_config
 from cowin.structures import PointBatch
 
-TINY = read_yaml(Path(__file__).resolve().parents[1] / "configs" / "tiny.yaml")
+TINY = read_yaml(Path(__file__).resolve().parents[1] / "configs" / "tiny.yaml")["model"]
 BASELINE = {"encoder": "pillars", "backbone": "resnet50", "decoder": {"use_ggit": False}}
+BASELINE_GGIT_OFF = {"spcn": {"use_ggit": False}, "decoder": {"use_ggit": False}}
 
 
 def tiny_config(**changes) -> ModelConfig:
@@ -57,8 +57,10 @@ def test_forward_shapes_of_every_variant(changes):
     model = build(tiny_config(**changes)).train()
     preds = model(PointBatch.from_list([scan(600, 0), scan(300, 1)]))
     assert preds.class_logits.shape == (2, 4, 2)
+    assert preds.mask_embedding.shape == (2, 4, 8) and preds.pixel_embedding.shape == (2, 8, 32, 32)
     assert preds.mask_logits.shape == (2, 4, 32, 32)
-    assert len(preds.aux) == 2
+    assert len(preds.aux) == 3  # the initial queries' and 2 of the 3 layers'
+    assert all(p.pixel_embedding is preds.pixel_embedding for p in preds.aux)  # one shared tensor
     assert torch.isfinite(preds.mask_logits).all()
 
 
@@ -75,7 +77,7 @@ def test_empty_scans_and_a_scan_outside_the_roi(changes, training):
         for batch in batches:
             preds = model(batch)
             assert preds.mask_logits.shape == (2, 4, 32, 32)
-            assert len(preds.aux) == (2 if training else 0)
+            assert len(preds.aux) == (3 if training else 0)
             for p in [preds, *preds.aux]:
                 assert torch.isfinite(p.mask_logits).all()
                 assert torch.isfinite(p.class_logits).all()
@@ -114,7 +116,7 @@ def test_forward_is_deterministic_under_a_seed():
 def test_masked_attention_through_the_whole_model():
     model = build(tiny_config(decoder={"masked_attention": True})).train()
     preds = model(PointBatch.from_list([scan(500, 6)]))
-    assert preds.mask_logits.shape == (1, 4, 32, 32) and len(preds.aux) == 2
+    assert preds.mask_logits.shape == (1, 4, 32, 32) and len(preds.aux) == 3
 
 
 @pytest.mark.parametrize(
@@ -125,7 +127,8 @@ def test_masked_attention_through_the_whole_model():
         ({"afn": {"use_ggit": False}, "spcn": {"use_ggit": False}}, "decoder.use_ggit"),
         ({"num_classes": 0}, "num_classes"),
         ({"decoder": {"layers": 4}}, "multiple"),
-        ({"afn": {"x_range": [0.0, 2.4]}}, "smaller than the backbone"),
+        ({"grid": {"x_range": [0.0, 2.4]}}, "smaller than the backbone"),
+        ({"afn": {"height_bin": 0.3}}, r"model\.afn\.height_bin 0\.3 m must tile"),
     ],
 )
 def test_impossible_values_are_rejected_before_anything_is_built(changes, message, monkeypatch):
@@ -154,13 +157,14 @@ def test_unknown_keys_are_rejected():
         build_dataclass(ModelConfig, {"backbone": "swin"})
 
 
-def test_bev_shape_follows_the_encoder():
-    cfg = tiny_config()
-    assert cfg.bev_shape == (32, 32)
-    wide = dataclasses.replace(
-        cfg, encoder="pillars", pillars=dataclasses.replace(cfg.pillars, x_range=(0.0, 12.8))
-    )
-    assert wide.bev_shape == (32, 64)
+@pytest.mark.parametrize("encoder", ["afn", "pillars"])
+def test_one_grid_for_both_encoders(encoder):
+    cfg = tiny_config(encoder=encoder, grid={"x_range": [0.0, 12.8]}, **BASELINE_GGIT_OFF)
+    assert bev_grid(cfg) == cfg.grid.bev and cfg.bev_shape == bev_grid(cfg).shape == (32, 64)
+    model = build(cfg).eval()
+    with torch.no_grad():
+        encoded = model.encoder(PointBatch.from_list([scan(300, 9)]))
+    assert encoded.bev.shape[-2:] == (32, 64)
 
 
 def test_bf16_autocast_on_the_cpu_runs_and_stays_close():

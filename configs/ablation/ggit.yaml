@@ -1,11 +1,12 @@
 # Ablation row 4 (§4.4): + GGIT, read as the tokens and their first consumer, the SPCN's GGIT
 # cross-attention (§3.2); the decoder's GGIT cross-attention (§3.3) is the last step, row 5.
 base: ../semantickitti.yaml
-encoder: afn
-backbone: spcn
-afn:
-  use_ggit: true
-spcn:
-  use_ggit: true
-decoder:
-  use_ggit: false
+model:
+  encoder: afn
+  backbone: spcn
+  afn:
+    use_ggit: true
+  spcn:
+    use_ggit: true
+  decoder:
+    use_ggit: false

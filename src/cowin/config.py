@@ -4,6 +4,8 @@ Each stage defines its own ``@dataclass(frozen=True, kw_only=True)`` config next
 configures; this module only knows how to build any such dataclass from plain data
 (`build_dataclass`), read a YAML file with at most one ``base:`` level (`load_yaml`), apply dotted
 ``--set a.b=c`` overrides (`apply_overrides`) and dump a config back to plain data (`to_plain`).
+A config class whose keys moved elsewhere lists them in a ``moved_keys: ClassVar[dict[str, str]]``
+(old key -> what replaced it), so an old file fails with the new key's name, not a bare "unknown".
 """
 
 import dataclasses
@@ -98,14 +100,24 @@ def require_at_least_one(config: Any, section: str, names: tuple[str, ...]) -> N
             raise ConfigError(f"{section}.{name} must be >= 1, got {value}")
 
 
+def _unknown_keys_error(cls: type, unknown: list[str], where: str) -> ConfigError:
+    """One line naming each unknown key, and what replaced it where ``cls.moved_keys`` knows."""
+    prefix = f"{where}." if where else ""
+    moved: dict[str, str] = getattr(cls, "moved_keys", {})
+    parts = [f"{prefix}{key} was replaced by {moved[key]}" for key in unknown if key in moved]
+    others = [prefix + key for key in unknown if key not in moved]
+    if others:
+        parts.append(f"unknown config key(s): {', '.join(others)}")
+    return ConfigError("; ".join(parts))
+
+
 def build_dataclass(cls: type[T], data: dict[str, Any], where: str = "") -> T:
     """Build ``cls`` from a mapping: unknown keys and type mismatches raise `ConfigError`."""
     hints = get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls) if f.init}  # type: ignore[arg-type]
     unknown = sorted(str(key) for key in set(data) - names)
     if unknown:
-        prefix = f"{where}." if where else ""
-        raise ConfigError(f"unknown config key(s): {', '.join(prefix + k for k in unknown)}")
+        raise _unknown_keys_error(cls, unknown, where)
     kwargs = {
         key: _convert(value, hints[key], f"{where}.{key}" if where else key)
         for key, value in data.items()

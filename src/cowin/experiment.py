@@ -13,6 +13,7 @@ A YAML file under ``configs/`` overrides the typed defaults section by section::
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 from cowin.config import load
 from cowin.data.config import AugmentConfig, DataConfig, TargetConfig
@@ -34,6 +35,22 @@ class ExperimentConfig:
     loss: LossConfig = field(default_factory=LossConfig)
     train: TrainConfig = field(default_factory=TrainConfig)
     postprocess: PostprocessConfig = field(default_factory=PostprocessConfig)
+
+    # Before the experiment config, a YAML file held the model's keys at its top level.
+    moved_keys: ClassVar[dict[str, str]] = {
+        key: f"model.{key} (the model's keys now live under model:)"
+        for key in (
+            "encoder",
+            "backbone",
+            "num_classes",
+            "afn",
+            "pillars",
+            "spcn",
+            "resnet50",
+            "decoder",
+            "grid",
+        )
+    }
 
     def __post_init__(self) -> None:
         if self.model.num_classes != len(self.targets.classes):

@@ -3,11 +3,14 @@
 
     points (N, 4) -> encoder   -> BEV map (B, C, Y, X) [+ GGIT (B, T, C2)]   AFN §3.1 | PointPillars
                   -> backbone  -> F1..F4, strides 2, 4, 8, 16                SPCN §3.2 | ResNet-50
-                  -> decoder   -> Predictions: (B, Q, K+1) logits, (B, Q, Y, X) mask logits  §3.3
+                  -> decoder   -> Predictions: (B, Q, K+1) logits, (B, Q, E) mask embeddings,
+                                  (B, E, Y, X) pixel embedding (masks = their product)    §3.3
 
 Every stage is switchable by config for the ablation of §4.4 (baseline = PointPillars + ResNet-50
-+ the same decoder). `build_model` validates the whole config (`check_model_config`) before it
-builds any module, so an impossible value costs no allocation.
++ the same decoder). Both encoders read one ROI and cell size, ``model.grid``; the BEV grid of the
+maps, the targets, post-processing and evaluation is `bev_grid(cfg)`. `build_model` validates the
+whole config (`check_model_config`) before it builds any module, so an impossible value costs no
+allocation.
 """
 
 from dataclasses import dataclass, field
@@ -19,9 +22,10 @@ from cowin.backbone.resnet import ResNet50Backbone, ResNet50Config
 from cowin.backbone.spcn import SpcnBackbone, SpcnConfig, validate_spcn
 from cowin.decoder import DecoderConfig, MaskDecoder
 from cowin.decoder.mask_decoder import check_decoder_config
-from cowin.encoder.afn import AfnConfig, AfnEncoder
+from cowin.encoder.afn import AfnConfig, AfnEncoder, voxel_grid
 from cowin.encoder.pillars import PillarsConfig, PointPillarsEncoder
 from cowin.errors import ConfigError, CowinError
+from cowin.geometry import BevGrid, GridConfig
 from cowin.structures import PointBatch, Predictions
 
 BACKBONE_STRIDES = (2, 4, 8, 16)  # both backbones' F1..F4
@@ -34,6 +38,7 @@ class ModelConfig:
     encoder: Literal["afn", "pillars"] = "afn"
     backbone: Literal["spcn", "resnet50"] = "spcn"
     num_classes: int = 1  # K: "vehicle" (§4); logits have K + 1 entries (no object last)
+    grid: GridConfig = field(default_factory=GridConfig)  # the one ROI and cell size
     afn: AfnConfig = field(default_factory=AfnConfig)
     pillars: PillarsConfig = field(default_factory=PillarsConfig)
     spcn: SpcnConfig = field(default_factory=SpcnConfig)
@@ -43,9 +48,7 @@ class ModelConfig:
     @property
     def bev_shape(self) -> tuple[int, int]:
         """``(Y, X)`` cells of the encoder's BEV map (and of the predicted masks)."""
-        if self.encoder == "afn":
-            return self.afn.grid_shape[1:]
-        return self.pillars.bev_shape
+        return bev_grid(self).shape
 
     @property
     def ggit_dim(self) -> int | None:
@@ -53,23 +56,31 @@ class ModelConfig:
         return self.afn.ggit_dim if self.encoder == "afn" and self.afn.use_ggit else None
 
 
+def bev_grid(cfg: ModelConfig) -> BevGrid:
+    """The BEV grid of the encoder's map, the predicted masks, the targets and the metrics."""
+    return cfg.grid.bev
+
+
 def check_model_config(cfg: ModelConfig) -> None:
     """Raise `ConfigError` for any impossible combination, before anything is built."""
     if cfg.num_classes < 1:
-        raise ConfigError(f"num_classes must be >= 1, got {cfg.num_classes}")
+        raise ConfigError(f"model.num_classes must be >= 1, got {cfg.num_classes}")
+    if cfg.encoder == "afn":
+        voxel_grid(cfg.afn, cfg.grid)  # the height bins tile the ROI's z range
     Y, X = cfg.bev_shape
     if min(Y, X) < max(BACKBONE_STRIDES):
         raise ConfigError(
             f"the {Y} x {X} BEV map is smaller than the backbone's coarsest stride "
-            f"{max(BACKBONE_STRIDES)}: enlarge the ROI or shrink the cells"
+            f"{max(BACKBONE_STRIDES)}: enlarge model.grid's ranges or shrink its cell_size"
         )
     no_ggit = cfg.ggit_dim is None
+    hint = "use the afn encoder with model.afn.use_ggit"
     if cfg.backbone == "spcn":
         validate_spcn(cfg.spcn, (Y, X))  # a window larger than its stage's map
         if cfg.spcn.use_ggit and no_ggit:
-            raise ConfigError("spcn.use_ggit needs GGIT tokens: use the afn encoder with use_ggit")
+            raise ConfigError(f"model.spcn.use_ggit needs GGIT tokens: {hint}")
     if cfg.decoder.use_ggit and no_ggit:
-        raise ConfigError("decoder.use_ggit needs GGIT tokens: use the afn encoder with use_ggit")
+        raise ConfigError(f"model.decoder.use_ggit needs GGIT tokens: {hint}")
     check_decoder_config(cfg.decoder, list(BACKBONE_STRIDES))
 
 
@@ -87,13 +98,18 @@ class CowinModel(nn.Module):
             raise CowinError(f"the model needs a batch of >= 1 scans, got {points.batch_size}")
         encoded = self.encoder(points)  # bev (B, C, Y, X), ggit (B, T, C2) | None
         features = self.backbone(encoded.bev, encoded.ggit)  # F1..F4: (B, C_l, Y / 2^l, X / 2^l)
-        return self.decoder(features, encoded.bev, encoded.ggit)  # (B, Q, K+1), (B, Q, Y, X)
+        # class logits (B, Q, K+1), mask embeddings (B, Q, E), pixel embedding (B, E, Y, X)
+        return self.decoder(features, encoded.bev, encoded.ggit)
 
 
 def build_model(cfg: ModelConfig) -> CowinModel:
     """Validate ``cfg``, then build the three stages and pass each one's contract to the next."""
     check_model_config(cfg)
-    encoder = AfnEncoder(cfg.afn) if cfg.encoder == "afn" else PointPillarsEncoder(cfg.pillars)
+    match cfg.encoder:
+        case "afn":
+            encoder = AfnEncoder(cfg.afn, cfg.grid)
+        case "pillars":
+            encoder = PointPillarsEncoder(cfg.pillars, cfg.grid)
     match cfg.backbone:
         case "spcn":
             backbone = SpcnBackbone(cfg.spcn, encoder.out_channels, cfg.ggit_dim)

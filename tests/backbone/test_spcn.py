@@ -26,6 +26,7 @@ def naive_block(block: SubWindowBlock, x: torch.Tensor) -> torch.Tensor:
     """A python loop over the (clipped) windows of the shifted grid, real tokens only."""
     B, Y, X, C = x.shape
     M, s = block.window, block.shift if min(Y, X) > block.window else 0
+    x = block.position(x)  # CPE (or identity) on the whole map, before the windows
     normed = block.norm1(x)
     attended = torch.zeros_like(x)
     for b in range(B):
@@ -40,18 +41,47 @@ def naive_block(block: SubWindowBlock, x: torch.Tensor) -> torch.Tensor:
     return x + block.mlp(block.norm2(x))
 
 
+@pytest.mark.parametrize("position", ["none", "cpe"])
 @pytest.mark.parametrize("attention", ["linear", "softmax"])
 @pytest.mark.parametrize(("shape", "shift"), [((8, 8), 0), ((7, 10), 0), ((7, 10), 2)])
-def test_block_equals_a_loop_over_windows(attention, shape, shift):
+def test_block_equals_a_loop_over_windows(attention, shape, shift, position):
     torch.manual_seed(0)
     block = SubWindowBlock(
-        dim=8, heads=2, window=4, shift=shift, attention=attention, mlp_ratio=2.0
+        dim=8, heads=2, window=4, shift=shift, attention=attention, mlp_ratio=2.0, position=position
     )
     with torch.no_grad():  # LN biases != 0 too, so padded cells are not zero after LN
         for param in block.parameters():
             param.add_(0.1 * torch.randn_like(param))
     x = torch.randn(2, *shape, 8)
     torch.testing.assert_close(block(x), naive_block(block, x), atol=1e-5, rtol=1e-5)
+
+
+def permute_first_window(x: torch.Tensor, order: torch.Tensor) -> torch.Tensor:
+    """The tokens of the top-left 4 x 4 window of a ``(B, Y, X, C)`` map reordered by ``order``."""
+    out = x.clone()
+    window = x[:, :4, :4].reshape(x.shape[0], 16, -1)  # (B, 4, 4, C) -> (B, W, C), row-major
+    out[:, :4, :4] = window[:, order].reshape(x.shape[0], 4, 4, -1)
+    return out
+
+
+@pytest.mark.parametrize("attention", ["linear", "softmax"])
+def test_only_the_position_encoding_tells_tokens_of_a_window_apart(attention):
+    # without a position term, a window's attention is permutation-equivariant: permuting its
+    # tokens permutes its output exactly and leaves the other windows alone (§3.2's literal
+    # block knows nothing of where a cell sits in its window); the CPE breaks that
+    order = torch.randperm(16, generator=torch.Generator().manual_seed(1))
+    x = torch.randn(2, 8, 12, 8, generator=torch.Generator().manual_seed(2), dtype=torch.float64)
+    for position in ("none", "cpe"):
+        torch.manual_seed(0)
+        block = SubWindowBlock(dim=8, heads=2, window=4, shift=0, attention=attention,
+                               mlp_ratio=2.0, position=position).double()  # fmt: skip
+        with torch.no_grad():
+            permuted_output = permute_first_window(block(x), order)
+            output_of_permuted = block(permute_first_window(x, order))
+        if position == "none":
+            torch.testing.assert_close(output_of_permuted, permuted_output, atol=1e-12, rtol=0)
+        else:
+            assert (output_of_permuted - permuted_output).abs().max() > 1e-3
 
 
 def test_ggit_cross_attention_equals_per_window_attention():
@@ -116,6 +146,11 @@ def test_impossible_configs_are_rejected():
         SpcnBackbone(SpcnConfig(use_ggit=True), in_channels=4, ggit_dim=None)
     with pytest.raises(ConfigError, match="unknown"):
         build_dataclass(SpcnConfig, {"windw": 8})
+    with pytest.raises(ConfigError, match="not one of"):
+        build_dataclass(SpcnConfig, {"position": "relative_bias"})
+    assert SpcnConfig().position == "cpe"  # on by default; "none" is the literal paper
+    literal = SpcnBackbone(SpcnConfig(position="none", use_ggit=False), 4, None)
+    assert not any("position" in name for name, _ in literal.named_parameters())
     built = build_dataclass(SpcnConfig, {"depths": [1, 1, 1, 1], "attention": "softmax"})
     assert built.depths == (1, 1, 1, 1) and built.attention == "softmax"
 

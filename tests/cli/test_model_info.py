@@ -1,3 +1,4 @@
+# ruff: noqa: N806  (STYLE.md 3.2: single capitals are dimension sizes from the glossary)
 """``cowin model-info`` through typer's CliRunner on a tiny config."""
 
 import json
@@ -8,17 +9,26 @@ import yaml
 from typer.testing import CliRunner
 
 from cowin.cli import app
-from cowin.config import load, read_yaml
-from cowin.model import ModelConfig, build_model
+from cowin.cli.model_info_cmd import flop_counter, uniform_scan
+from cowin.config import read_yaml
+from cowin.experiment import load_experiment
+from cowin.model import build_model
+from cowin.structures import PointBatch
 
-TINY = read_yaml(Path(__file__).resolve().parents[2] / "configs" / "tiny.yaml")
+TINY = read_yaml(Path(__file__).resolve().parents[2] / "configs" / "tiny.yaml")["model"]
 COMPONENTS = {"encoder", "backbone", "pixel_decoder", "transformer_decoder"}
 
 
 def write_tiny(tmp_path, **extra):
+    """An experiment file whose model section is tiny.yaml's with ``extra`` replacing sections."""
     path = tmp_path / "tiny.yaml"
-    path.write_text(yaml.safe_dump({**TINY, **extra}))
+    path.write_text(yaml.safe_dump({"model": {**TINY, **extra}}))
     return path
+
+
+def build_tiny(path):
+    torch.manual_seed(0)
+    return build_model(load_experiment(path).model)
 
 
 def test_json_shape_and_totals(tmp_path):
@@ -35,8 +45,7 @@ def test_json_shape_and_totals(tmp_path):
         assert all(isinstance(v, int) and v > 0 for v in entry.values())
     for key in ("params", "flops"):
         assert info["total"][key] == sum(c[key] for c in info["components"].values())
-    torch.manual_seed(0)
-    model = build_model(load(ModelConfig, path))
+    model = build_tiny(path)
     assert info["total"]["params"] == sum(p.numel() for p in model.parameters())
     assert info["components"]["encoder"]["params"] == sum(
         p.numel() for p in model.encoder.parameters()
@@ -61,11 +70,11 @@ def test_overrides_change_the_counts_and_the_table_prints(tmp_path):
             "--points",
             "200",
             "--set",
-            "decoder.num_queries=8",
+            "model.decoder.num_queries=8",
         ],
     )
     assert more.exit_code == 0, more.output
-    model = build_model(load(ModelConfig, path))
+    model = build_tiny(path)
     base = sum(p.numel() for p in model.decoder.parameters())
     base -= sum(p.numel() for p in model.decoder.pixel_decoder.parameters())
     extra = 2 * 4 * 16  # 4 more queries, each a feature and a position of 16
@@ -79,11 +88,11 @@ def test_overrides_change_the_counts_and_the_table_prints(tmp_path):
             "--points",
             "200",
             "--set",
-            "encoder=pillars",
+            "model.encoder=pillars",
             "--set",
-            "backbone=resnet50",
+            "model.backbone=resnet50",
             "--set",
-            "decoder.use_ggit=false",
+            "model.decoder.use_ggit=false",
         ],
     )
     assert table.exit_code == 0, table.output
@@ -102,8 +111,11 @@ def test_bad_configs_exit_2_with_one_error_line(tmp_path):
         assert result.exit_code == 2, result.output
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("error: ")
+    old_key = ["--set", "model.afn.voxel_size=[0.2,0.25,0.5]"]
+    old = runner.invoke(app, ["model-info", "--config", str(write_tiny(tmp_path)), *old_key])
+    assert old.exit_code == 2 and "replaced by model.grid.cell_size" in old.stderr
     unknown = runner.invoke(
-        app, ["model-info", "--config", str(write_tiny(tmp_path)), "--set", "spcn.windowz=3"]
+        app, ["model-info", "--config", str(write_tiny(tmp_path)), "--set", "model.spcn.windowz=3"]
     )
     assert unknown.exit_code == 2 and "error: " in unknown.stderr
 
@@ -115,7 +127,7 @@ def test_softmax_attention_is_counted_on_the_cpu(tmp_path):
 
     def backbone(kernel: str) -> tuple[int, dict]:
         args = ["model-info", "--config", str(path), "--json", "--points", "300"]
-        result = CliRunner().invoke(app, [*args, "--set", f"spcn.attention={kernel}"])
+        result = CliRunner().invoke(app, [*args, "--set", f"model.spcn.attention={kernel}"])
         assert result.exit_code == 0, result.output
         info = json.loads(result.stdout)
         return info["components"]["backbone"]["flops"], info["attention"]
@@ -130,3 +142,21 @@ def test_softmax_attention_is_counted_on_the_cpu(tmp_path):
         for s, depth, dim in zip(cost["stages"], depths, dims, strict=True)
     )
     assert softmax - linear == expected
+
+
+def test_the_dense_mask_product_is_counted_once_in_the_transformer_decoder(tmp_path):
+    # the decoder returns embeddings; inference forms the masks outside the model, once
+    path = write_tiny(tmp_path)
+    result = CliRunner().invoke(
+        app, ["model-info", "--config", str(path), "--json", "--points", "300"]
+    )
+    assert result.exit_code == 0, result.output
+    reported = json.loads(result.stdout)["components"]["transformer_decoder"]["flops"]
+    model, cfg = build_tiny(path).eval().requires_grad_(False), load_experiment(path).model
+    counter = flop_counter(depth=3)
+    with torch.no_grad(), counter:
+        model(PointBatch.from_list([uniform_scan(cfg.grid.roi, 300)]))
+    flops = {name: sum(v.values()) for name, v in counter.get_flop_counts().items()}
+    in_model = flops["CowinModel.decoder"] - flops["CowinModel.decoder.pixel_decoder"]
+    Q, E, (Y, X) = cfg.decoder.num_queries, cfg.decoder.mask_dim, cfg.bev_shape
+    assert reported - in_model == 2 * Q * E * Y * X

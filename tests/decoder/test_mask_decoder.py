@@ -53,19 +53,56 @@ def test_shapes_and_aux_in_training():
     features, bev, ggit = inputs()
     preds = build().train()(features, bev, ggit)
     assert preds.class_logits.shape == (2, 5, NUM_CLASSES + 1)
+    assert preds.mask_embedding.shape == (2, 5, TINY.mask_dim)
+    assert preds.pixel_embedding.shape == (2, TINY.mask_dim, 32, 32)
     assert preds.mask_logits.shape == (2, 5, 32, 32)
-    assert len(preds.aux) == TINY.layers - 1
+    assert len(preds.aux) == TINY.layers  # the initial queries' + every layer's but the last
+    assert preds.layers == [*preds.aux, preds]
     for aux in preds.aux:
-        assert aux.mask_logits.shape == preds.mask_logits.shape and not aux.aux
+        assert aux.pixel_embedding is preds.pixel_embedding and not aux.aux  # shared, not copied
+        assert aux.mask_embedding.shape == preds.mask_embedding.shape
 
 
-def test_eval_skips_aux_unless_asked():
+def test_mask_logits_are_the_embeddings_product():
+    features, bev, ggit = inputs()
+    with torch.no_grad():
+        preds = build().eval()(features, bev, ggit)
+    embedding, pixel = preds.mask_embedding, preds.pixel_embedding
+    explicit = torch.zeros(2, 5, 32, 32)
+    for b in range(2):
+        for q in range(5):  # M_q = m_q . PixelFeatures at every cell
+            explicit[b, q] = (embedding[b, q, :, None, None] * pixel[b]).sum(0)
+    torch.testing.assert_close(preds.mask_logits, explicit, atol=1e-5, rtol=1e-5)
+
+
+def test_aux_predictions_are_the_heads_on_each_layers_queries():
+    features, bev, ggit = inputs()
+    decoder = build().train()
+    outputs = []
+    for layer in decoder.layers:
+        layer.register_forward_hook(lambda module, args, out: outputs.append(out))
+    with torch.no_grad():
+        preds = decoder(features, bev, ggit)
+        initial = decoder.query_feat[None].expand(2, -1, -1)
+        expected = [decoder.heads(q) for q in [initial, *outputs]]  # before layer 1, after each
+    assert len(outputs) == TINY.layers
+    for got, (class_logits, mask_embedding) in zip(preds.layers, expected, strict=True):
+        torch.testing.assert_close(got.class_logits, class_logits)
+        torch.testing.assert_close(got.mask_embedding, mask_embedding)
+
+
+def test_eval_skips_aux_unless_asked_and_the_initial_queries_are_optional():
     features, bev, ggit = inputs()
     with torch.no_grad():
         plain = build().eval()(features, bev, ggit)
         with_aux = build(dataclasses.replace(TINY, aux_in_eval=True)).eval()(features, bev, ggit)
-    assert plain.aux == [] and len(with_aux.aux) == TINY.layers - 1
+        no_initial = dataclasses.replace(TINY, aux_in_eval=True, supervise_initial_queries=False)
+        layers_only = build(no_initial).eval()(features, bev, ggit)
+    assert plain.aux == [] and len(with_aux.aux) == TINY.layers
     torch.testing.assert_close(plain.mask_logits, with_aux.mask_logits)
+    assert len(layers_only.aux) == TINY.layers - 1
+    for got, expected in zip(layers_only.aux, with_aux.aux[1:], strict=True):
+        torch.testing.assert_close(got.class_logits, expected.class_logits)
 
 
 def test_non_square_map_and_backbone_strides_in_deformable_levels():

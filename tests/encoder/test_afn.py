@@ -8,15 +8,15 @@ import pytest
 import torch
 
 from cowin.config import build_dataclass
-from cowin.encoder.afn import AfnConfig, AfnEncoder, BevProjection
+from cowin.encoder.afn import AfnConfig, AfnEncoder, BevProjection, voxel_grid
 from cowin.errors import ConfigError
+from cowin.geometry import GridConfig
+from cowin.model import ModelConfig
 from cowin.structures import PointBatch
 
+GRID = GridConfig(x_range=(0.0, 8.0), y_range=(-4.0, 4.0), z_range=(-2.0, 2.0), cell_size=0.4)
 TINY = AfnConfig(
-    x_range=(0.0, 8.0),
-    y_range=(-4.0, 4.0),
-    z_range=(-2.0, 2.0),
-    voxel_size=(0.4, 0.4, 0.5),
+    height_bin=0.5,
     channels=8,
     voxel_channels=6,
     plane_channels=5,
@@ -42,7 +42,7 @@ def _batch(rng: np.random.Generator) -> PointBatch:
 
 def test_output_contract(rng: np.random.Generator) -> None:
     torch.manual_seed(0)
-    encoder = AfnEncoder(TINY)
+    encoder = AfnEncoder(TINY, GRID)
     out = encoder(_batch(rng))
     assert encoder.bev_shape == (20, 20) and encoder.out_channels == 8 and encoder.ggit_dim == 7
     assert out.bev.shape == (2, 8, 20, 20) and out.bev.dtype == torch.float32
@@ -54,7 +54,7 @@ def test_output_contract(rng: np.random.Generator) -> None:
 
 def test_empty_scan_and_sample_without_roi_points(rng: np.random.Generator) -> None:
     torch.manual_seed(0)
-    encoder = AfnEncoder(TINY).eval()
+    encoder = AfnEncoder(TINY, GRID).eval()
     empty = encoder(PointBatch.from_list([torch.zeros((0, 4))]))
     assert empty.bev.shape == (1, 8, 20, 20) and empty.ggit is not None
     assert empty.ggit.shape == (1, 3, 7)
@@ -70,7 +70,7 @@ def test_empty_scan_and_sample_without_roi_points(rng: np.random.Generator) -> N
 
 def test_single_point_scan() -> None:
     torch.manual_seed(0)
-    encoder = AfnEncoder(TINY).eval()
+    encoder = AfnEncoder(TINY, GRID).eval()
     out = encoder(PointBatch.from_list([torch.tensor([[4.1, 0.1, -1.0, 0.3]])]))
     assert out.bev.shape == (1, 8, 20, 20) and out.ggit is not None
     different = (out.bev[0] - out.bev[0, :, 0:1, 0:1]).abs().sum(0) > 1e-6  # (Y, X)
@@ -79,7 +79,7 @@ def test_single_point_scan() -> None:
 
 def test_every_parameter_gets_a_gradient(rng: np.random.Generator) -> None:
     torch.manual_seed(0)
-    encoder = AfnEncoder(TINY)
+    encoder = AfnEncoder(TINY, GRID)
     out = encoder(_batch(rng))
     # a fixed random projection of the outputs: the plain sum of a LayerNorm output over its
     # channels is constant (zero), so it would give no gradient to anything before the norm
@@ -98,7 +98,7 @@ def test_deterministic_under_a_seed(rng: np.random.Generator) -> None:
     outputs = []
     for _ in range(2):
         torch.manual_seed(3)
-        outputs.append(AfnEncoder(TINY)(batch))
+        outputs.append(AfnEncoder(TINY, GRID)(batch))
     assert torch.equal(outputs[0].bev, outputs[1].bev)
     assert torch.equal(outputs[0].ggit, outputs[1].ggit)
 
@@ -111,7 +111,7 @@ def test_ablation_switches_keep_the_contract(rng: np.random.Generator, switch: s
     names = ["use_projections", "use_denoise", "use_gaf", "use_height_encoding", "use_ggit"]
     off = names if switch == "all_off" else [switch]
     cfg = dataclasses.replace(TINY, **dict.fromkeys(off, False))
-    encoder = AfnEncoder(cfg)
+    encoder = AfnEncoder(cfg, GRID)
     out = encoder(_batch(rng))
     assert out.bev.shape == (2, 8, 20, 20)
     if "use_ggit" in off:
@@ -135,7 +135,7 @@ def test_ablation_switches_keep_the_contract(rng: np.random.Generator, switch: s
     ],
 )
 def test_bf16_autocast_forward(rng: np.random.Generator, options: dict) -> None:
-    encoder = AfnEncoder(dataclasses.replace(TINY, **options)).eval()
+    encoder = AfnEncoder(dataclasses.replace(TINY, **options), GRID).eval()
     batch = _batch(rng)
     with torch.no_grad():
         reference = encoder(batch)
@@ -161,14 +161,24 @@ def test_bev_projection_equals_dense_fold_and_linear() -> None:
 
 def test_config_validation_and_yaml_build() -> None:
     cfg = build_dataclass(AfnConfig, {"channels": 32, "gaf_variance": "per_map"})
-    assert cfg.channels == 32 and cfg.grid_shape == (8, 400, 400)
-    with pytest.raises(ConfigError, match="whole number"):
-        AfnConfig(voxel_size=(0.3, 0.2, 0.5))
-    with pytest.raises(ConfigError, match=r"afn\.plane_channels"):  # the YAML key, not "encoder."
+    assert cfg.channels == 32 and voxel_grid(cfg, GridConfig()) == (8, 400, 400)
+    with pytest.raises(ConfigError, match=r"model\.afn\.height_bin 0\.3 m must tile"):
+        AfnEncoder(dataclasses.replace(TINY, height_bin=0.3), GRID)  # 4 m of z
+    with pytest.raises(ConfigError, match=r"model\.afn\.height_bin must be positive"):
+        AfnConfig(height_bin=0.0)
+    with pytest.raises(ConfigError, match=r"model\.afn\.plane_channels"):  # the YAML key
         AfnConfig(plane_channels=0)
     with pytest.raises(ConfigError, match=r"afn\.trig_alpha_init must be finite"):
         AfnConfig(trig_alpha_init=math.nan)
-    with pytest.raises(ConfigError, match="low < high"):
-        AfnConfig(z_range=(1.0, -3.0))
     with pytest.raises(ConfigError, match="not one of"):
         build_dataclass(AfnConfig, {"height_weighting": "linear"})
+
+
+def test_non_square_voxels_are_a_config_error_naming_the_new_keys() -> None:
+    # BevGrid has square cells only: the old per-axis voxel size is gone, and says what replaced it
+    old = {"afn": {"voxel_size": [0.2, 0.25, 0.5]}}
+    message = r"^afn\.voxel_size was replaced by model\.grid\.cell_size .* model\.afn\.height_bin$"
+    with pytest.raises(ConfigError, match=message):
+        build_dataclass(ModelConfig, old)
+    with pytest.raises(ConfigError, match=r"afn\.x_range was replaced by model\.grid\.x_range"):
+        build_dataclass(AfnConfig, {"x_range": [0.0, 40.0]}, "afn")

@@ -4,12 +4,14 @@
 import pytest
 import torch
 
+from cowin.config import build_dataclass
 from cowin.encoder.pillars import PillarsConfig, PointPillarsEncoder
 from cowin.errors import ConfigError
+from cowin.geometry import GridConfig
 from cowin.structures import PointBatch
 
-SMALL = PillarsConfig(x_range=(0.0, 4.0), y_range=(-2.0, 2.0), z_range=(-1.0, 1.0), cell_size=0.5,
-                      out_channels=6)  # fmt: skip
+GRID = GridConfig(x_range=(0.0, 4.0), y_range=(-2.0, 2.0), z_range=(-1.0, 1.0), cell_size=0.5)
+SMALL = PillarsConfig(out_channels=6)
 
 
 def _cloud(n: int, seed: int) -> torch.Tensor:
@@ -20,37 +22,38 @@ def _cloud(n: int, seed: int) -> torch.Tensor:
 
 def dense_reference(encoder: PointPillarsEncoder, clouds: list[torch.Tensor]) -> torch.Tensor:
     """Per cell: its points, their 9 decorated features, the net, the max (a plain loop)."""
-    cfg, (Y, X) = encoder.cfg, encoder.bev_shape
+    cfg, grid, (Y, X) = encoder.cfg, encoder.grid, encoder.bev_shape
     bev = torch.zeros(len(clouds), cfg.out_channels, Y, X)
-    low = torch.tensor([cfg.x_range[0], cfg.y_range[0], cfg.z_range[0]])
-    extent = torch.tensor([cfg.x_range[1], cfg.y_range[1], cfg.z_range[1]]) - low
+    low = torch.tensor([grid.x_range[0], grid.y_range[0], grid.z_range[0]])
+    extent = torch.tensor([grid.x_range[1], grid.y_range[1], grid.z_range[1]]) - low
+    cell = grid.cell_size
     for b, cloud in enumerate(clouds):
-        inside = cfg.roi.contains(cloud.numpy())
+        inside = grid.roi.contains(cloud.numpy())
         for row in range(Y):
             for col in range(X):
-                x0, y0 = cfg.x_range[0] + col * cfg.cell_size, cfg.y_range[0] + row * cfg.cell_size
+                x0, y0 = grid.x_range[0] + col * cell, grid.y_range[0] + row * cell
                 pts = cloud[torch.from_numpy(inside)]
-                pts = pts[(pts[:, 0] >= x0) & (pts[:, 0] < x0 + cfg.cell_size)]
-                pts = pts[(pts[:, 1] >= y0) & (pts[:, 1] < y0 + cfg.cell_size)]
+                pts = pts[(pts[:, 0] >= x0) & (pts[:, 0] < x0 + cell)]
+                pts = pts[(pts[:, 1] >= y0) & (pts[:, 1] < y0 + cell)]
                 if len(pts) == 0:
                     continue
-                centre = torch.tensor([x0, y0]) + cfg.cell_size / 2
+                centre = torch.tensor([x0, y0]) + cell / 2
                 decorated = torch.cat([
                     (pts[:, :3] - low) / extent, pts[:, 3:],
-                    (pts[:, :3] - pts[:, :3].mean(0)) / cfg.cell_size,
-                    (pts[:, :2] - centre) / cfg.cell_size,
+                    (pts[:, :3] - pts[:, :3].mean(0)) / cell,
+                    (pts[:, :2] - centre) / cell,
                 ], dim=1)  # fmt: skip
                 bev[b, :, row, col] = encoder.net(decorated).max(0).values
     return bev
 
 
 def test_kitti_grid_is_400_by_400():
-    assert PillarsConfig().bev_shape == (400, 400)  # 80 m / 0.2 m both ways
+    assert PointPillarsEncoder(PillarsConfig(), GridConfig()).bev_shape == (400, 400)  # 80 / 0.2
 
 
 def test_encoder_equals_a_dense_loop():
     torch.manual_seed(0)
-    encoder = PointPillarsEncoder(SMALL).eval()  # eval: BatchNorm with fixed statistics
+    encoder = PointPillarsEncoder(SMALL, GRID).eval()  # eval: BatchNorm with fixed statistics
     with torch.no_grad():
         encoder.net.norm.running_mean.uniform_(-0.5, 0.5)
         encoder.net.norm.running_var.uniform_(0.5, 2.0)
@@ -62,7 +65,7 @@ def test_encoder_equals_a_dense_loop():
 
 
 def test_empty_scans_give_an_empty_canvas():
-    encoder = PointPillarsEncoder(SMALL)
+    encoder = PointPillarsEncoder(SMALL, GRID)
     far = torch.tensor([[50.0, 0.0, 0.0, 0.5]])  # outside the ROI
     out = encoder(PointBatch.from_list([far, torch.zeros(0, 4)]))
     assert out.bev.shape == (2, 6, 8, 8) and torch.count_nonzero(out.bev) == 0
@@ -73,7 +76,7 @@ def test_empty_scans_give_an_empty_canvas():
 def test_a_single_point_in_training_mode():
     # BatchNorm1d cannot take a batch variance of one point: the running statistics are used
     torch.manual_seed(0)
-    encoder = PointPillarsEncoder(SMALL).train()
+    encoder = PointPillarsEncoder(SMALL, GRID).train()
     one = torch.tensor([[1.0, 0.0, 0.0, 0.5]])
     out = encoder(PointBatch.from_list([one, torch.zeros(0, 4)]))
     assert out.bev.shape == (2, 6, 8, 8) and torch.isfinite(out.bev).all()
@@ -87,15 +90,17 @@ def test_a_single_point_in_training_mode():
 
 def test_every_parameter_receives_a_gradient():
     torch.manual_seed(0)
-    encoder = PointPillarsEncoder(SMALL)
+    encoder = PointPillarsEncoder(SMALL, GRID)
     out = encoder(PointBatch.from_list([_cloud(200, 4)]))
     out.bev.square().mean().backward()
     for name, param in encoder.named_parameters():
         assert param.grad is not None and param.grad.abs().sum() > 0, name
 
 
-def test_bad_grid_is_rejected():
-    with pytest.raises(ConfigError, match="whole number"):
-        PillarsConfig(cell_size=0.3)
-    with pytest.raises(ConfigError, match=r"pillars\.out_channels"):
+def test_bad_grid_and_old_keys_are_rejected():
+    with pytest.raises(ConfigError, match=r"model\.grid\.x_range: .* whole number"):
+        GridConfig(cell_size=0.3)
+    with pytest.raises(ConfigError, match=r"model\.pillars\.out_channels"):
         PillarsConfig(out_channels=0)
+    with pytest.raises(ConfigError, match=r"pillars\.cell_size was replaced by model\.grid"):
+        build_dataclass(PillarsConfig, {"cell_size": 0.2}, "model.pillars")

@@ -32,7 +32,7 @@ class ResNet50Config:
 
     def __post_init__(self) -> None:
         if self.width < 1 or any(d < 1 for d in self.depths):
-            raise ConfigError(f"resnet50: width and depths must be >= 1, got {self}")
+            raise ConfigError(f"model.resnet50: width and depths must be >= 1, got {self}")
 
     @property
     def stage_widths(self) -> tuple[int, ...]:

@@ -5,7 +5,8 @@
 
     patch embedding (2 x 2, stride 2)            F_BEV -> Y/2 x X/2 x C   (paper-notes: F_l = H/2^l)
     stage l = [patch merging if l > 1]           Y_l = Y_{l-1}/2, C_l = 2 C_{l-1}
-              D_l sub-window blocks (SWB)        X' = X + MSA(LN(X)), X^ = X' + FFN(LN(X'))
+              D_l sub-window blocks (SWB)        [X = X + DWConv(X)] (CPE, our reading)
+                                                 X' = X + MSA(LN(X)), X^ = X' + FFN(LN(X'))
               GGIT cross-attention (optional)    S^ = S + Proj(Attn(LN(S), GGIT))
               LayerNorm -> F_l
 
@@ -21,6 +22,10 @@ Readings of the paper (§3.2) chosen here:
   whole map: no partition is needed. Its kernel is always softmax (T is small: O(N T D)).
 - Shift (an option; the paper has none, GGIT being its global context): odd blocks offset the
   window grid by M // 2, done by padding rather than a cyclic roll (`cowin.backbone.windows`).
+- Position inside a window: the paper is silent, and ELU+1 linear attention is permutation-
+  equivariant within a window (it cannot take Swin's relative position bias). Reading: a
+  conditional position encoding (CPE, Chu et al. 2021), ``x + DWConv3x3(x)`` on each block's input
+  before the window partition; ``position: none`` is the literal paper.
 - Channels-last ``(B, Y, X, C)`` inside the backbone only: converted once on entry (after the
   patch embedding's convolution) and once on exit (each F_l).
 """
@@ -59,21 +64,23 @@ class SpcnConfig:
     min_window: int = 5  # M_l = M_{l-1} // 2, clamped here (the paper's 10, 5, 2.5)
     attention: Literal["linear", "softmax"] = "linear"
     shift: bool = False  # Swin-style shifted windows on odd blocks (not in the paper)
+    # §3.2 is silent on position inside windows; reading: CPE, "none" = the literal paper
+    position: Literal["none", "cpe"] = "cpe"
     use_ggit: bool = True
     mlp_ratio: float = 4.0
 
     def __post_init__(self) -> None:
         if self.embed_dim < 1 or any(d < 1 for d in self.depths):
-            raise ConfigError(f"spcn: embed_dim and depths must be >= 1, got {self}")
+            raise ConfigError(f"model.spcn: embed_dim and depths must be >= 1, got {self}")
         if not 1 <= self.min_window <= self.window:
             raise ConfigError(
-                f"spcn: need 1 <= min_window <= window, got {self.min_window}, {self.window}"
+                f"model.spcn: need 1 <= min_window <= window, got {self.min_window}, {self.window}"
             )
         if not self.mlp_ratio > 0:
-            raise ConfigError(f"spcn.mlp_ratio must be positive, got {self.mlp_ratio}")
+            raise ConfigError(f"model.spcn.mlp_ratio must be positive, got {self.mlp_ratio}")
         for stage, (dim, heads) in enumerate(zip(self.stage_dims, self.heads, strict=True), 1):
             if heads < 1 or dim % heads:
-                raise ConfigError(f"spcn: stage {stage} has {dim} channels, {heads} heads")
+                raise ConfigError(f"model.spcn: stage {stage} has {dim} channels, {heads} heads")
 
     @property
     def stage_dims(self) -> tuple[int, ...]:
@@ -106,8 +113,8 @@ def validate_spcn(cfg: SpcnConfig, bev_shape: tuple[int, int]) -> None:
     ):
         if window > min(Y, X):
             raise ConfigError(
-                f"spcn: stage {stage} window {window} is larger than its {Y} x {X} map "
-                f"(BEV {bev_shape[0]} x {bev_shape[1]}); lower spcn.window / spcn.min_window"
+                f"model.spcn: stage {stage} window {window} is larger than its {Y} x {X} map "
+                f"(BEV {bev_shape[0]} x {bev_shape[1]}); lower model.spcn.window / min_window"
             )
 
 
@@ -123,6 +130,18 @@ def _init_weights(module: nn.Module) -> None:
         nn.init.trunc_normal_(module.weight, std=0.02)
         if module.bias is not None:
             nn.init.zeros_(module.bias)
+
+
+class ConditionalPositionEncoding(nn.Module):
+    """CPE (Chu et al. 2021): ``x + DWConv3x3(x)``, position from the zero-padded neighbourhood."""
+
+    def __init__(self, dim: int) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(dim, dim, kernel_size=3, padding=1, groups=dim)
+
+    def forward(self, x: Float[Tensor, "B Y X C"]) -> Float[Tensor, "B Y X C"]:
+        # (B, Y, X, C) -> (B, C, Y, X) -> conv -> back: views; the conv runs on channels-last memory
+        return x + self.conv(x.permute(0, 3, 1, 2)).permute(0, 2, 3, 1)
 
 
 class WindowSelfAttention(nn.Module):
@@ -147,6 +166,8 @@ class WindowSelfAttention(nn.Module):
 class SubWindowBlock(nn.Module):
     """One SWB (§3.2): ``X' = X + MSA(LN(X))``, ``X^ = X' + FFN(LN(X'))`` over M x M windows.
 
+    With ``position="cpe"`` the input first becomes ``X + DWConv3x3(X)`` (see the module docstring).
+
     The whole block runs on the windows ``(B*G, M*M, C)``, in chunks of about ``chunk`` tokens
     (whole windows, each chunk one batched call): every step but the attention is per token, so
     this is the same function, but a chunk's activations (the 4x-wide FFN ones included) stay in
@@ -163,10 +184,12 @@ class SubWindowBlock(nn.Module):
         shift: int,
         attention: str,
         mlp_ratio: float,
+        position: str,
         chunk: int = 4096,
     ) -> None:
         super().__init__()
         self.window, self.shift, self.chunk = window, shift, chunk
+        self.position = ConditionalPositionEncoding(dim) if position == "cpe" else nn.Identity()
         self.norm1 = nn.LayerNorm(dim)
         self.attn = WindowSelfAttention(dim, heads, attention)
         self.norm2 = nn.LayerNorm(dim)
@@ -175,6 +198,7 @@ class SubWindowBlock(nn.Module):
     def forward(self, x: Float[Tensor, "B Y X C"]) -> Float[Tensor, "B Y X C"]:
         B, Y, X, _ = x.shape
         M = self.window
+        x = self.position(x)  # CPE on the whole map, so windows see their neighbours' cells too
         shift = self.shift if min(Y, X) > M else 0  # a single window row/column: nothing to shift
         padded = pad_to_windows(x, M, shift)
         Yp, Xp = padded.shape[1:3]
@@ -262,6 +286,7 @@ class SpcnStage(nn.Module):
                 shift=window // 2 if cfg.shift and index % 2 == 1 else 0,
                 attention=cfg.attention,
                 mlp_ratio=cfg.mlp_ratio,
+                position=cfg.position,
             )
             for index in range(cfg.depths[stage])
         )
@@ -287,7 +312,7 @@ class SpcnBackbone(nn.Module):
     def __init__(self, cfg: SpcnConfig, in_channels: int, ggit_dim: int | None) -> None:
         super().__init__()
         if cfg.use_ggit and ggit_dim is None:
-            raise ConfigError("spcn.use_ggit needs GGIT tokens, but the encoder makes none")
+            raise ConfigError("model.spcn.use_ggit needs GGIT tokens, but the encoder makes none")
         self.cfg = cfg
         self.patch_embed = PatchEmbedding(in_channels, cfg.embed_dim)
         self.stages = nn.ModuleList(SpcnStage(cfg, stage, ggit_dim) for stage in range(NUM_STAGES))
@@ -306,7 +331,7 @@ class SpcnBackbone(nn.Module):
     ) -> list[Float[Tensor, "B _C _Y _X"]]:
         self.check_input_shape(bev.shape[2], bev.shape[3])
         if self.cfg.use_ggit and ggit is None:
-            raise ConfigError("spcn.use_ggit is set but no GGIT tokens were given")
+            raise ConfigError("model.spcn.use_ggit is set but no GGIT tokens were given")
         x = self.patch_embed(bev)  # (B, Y/2, X/2, C), channels-last from here on
         features = []
         for stage in self.stages:

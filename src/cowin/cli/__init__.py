@@ -5,7 +5,7 @@ Each command lives in its own module and only parses, loads and calls a library 
 
 import typer
 
-from cowin.cli import evaluate_cmd, generate_cmd, inspect_cmd, model_info_cmd
+from cowin.cli import evaluate_cmd, generate_cmd, inspect_cmd, model_info_cmd, train_cmd
 
 app = typer.Typer(
     name="cowin",
@@ -17,4 +17,5 @@ app = typer.Typer(
 app.command("inspect")(inspect_cmd.inspect)
 app.command("generate")(generate_cmd.generate)
 app.command("model-info")(model_info_cmd.model_info)
+app.command("train")(train_cmd.train)
 app.add_typer(evaluate_cmd.app, name="evaluate")

@@ -6,9 +6,10 @@ not counted; torch has no formula for SDPA's CPU kernel, so `flop_counter` adds 
 for the GPU kernels) over one eval-mode forward of a synthetic scan: ``--points`` points (default
 120,000, a real scan's size) drawn uniformly in the ROI, which occupies about as many voxels as
 points, an upper bound for a real scan of that size (the dense stages after the BEV scatter do
-not depend on the points at all). Eval mode means no aux masks (`MaskDecoder`). The transformer
-decoder's share is the decoder's minus the pixel decoder's and includes the heads and the mask
-products.
+not depend on the points at all). Eval mode means no aux predictions (`MaskDecoder`). The
+transformer decoder's share is the decoder's minus the pixel decoder's and includes the heads and
+the one dense mask product inference forms from the last layer (`Predictions.mask_logits`).
+``--config`` is an experiment config (`cowin.experiment`); only its ``model`` section is used.
 """
 
 from pathlib import Path
@@ -58,12 +59,12 @@ def component_counts(cfg: Any, points: int) -> dict[str, dict[str, int]]:
 
     torch.manual_seed(0)
     model = build_model(cfg).eval().requires_grad_(False)  # no autograd state while counting
-    roi = cfg.afn.roi if cfg.encoder == "afn" else cfg.pillars.roi
-    batch = PointBatch.from_list([uniform_scan(roi, points)])
+    batch = PointBatch.from_list([uniform_scan(cfg.grid.roi, points)])
     counter = flop_counter(depth=3)
     with torch.no_grad(), counter:
-        model(batch)
+        _ = model(batch).mask_logits  # the dense masks: formed outside the model, on demand
     flops = {name: sum(v.values()) for name, v in counter.get_flop_counts().items()}
+    masks_flops = flops.get("Global", 0) - flops.get("CowinModel", 0)
 
     def params(module: torch.nn.Module) -> int:
         return sum(p.numel() for p in module.parameters())
@@ -82,7 +83,7 @@ def component_counts(cfg: Any, points: int) -> dict[str, dict[str, int]]:
         "pixel_decoder": {"params": params(pixel), "flops": pixel_flops},
         "transformer_decoder": {
             "params": params(decoder) - params(pixel),
-            "flops": decoder_flops - pixel_flops,
+            "flops": decoder_flops - pixel_flops + masks_flops,
         },
     }
 
@@ -147,20 +148,21 @@ def model_info(
     config: Annotated[Path, typer.Option("--config", help="YAML config (overrides of defaults)")],
     json_output: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
     overrides: Annotated[
-        list[str] | None, typer.Option("--set", help="dotted override key=value (repeatable)")
+        list[str] | None,
+        typer.Option("--set", help="dotted override, e.g. model.afn.channels=32 (repeatable)"),
     ] = None,
     points: Annotated[int, typer.Option(help="points of the synthetic scan")] = 120_000,
 ) -> None:
     """Parameters and FLOPs per component, and the attention cost against global attention."""
     import json
 
-    from cowin.config import load
     from cowin.errors import CowinError
-    from cowin.model import ModelConfig, check_model_config
+    from cowin.experiment import load_experiment
+    from cowin.model import check_model_config
 
     if points < 1:
         raise CowinError(f"--points must be >= 1, got {points}")
-    cfg = load(ModelConfig, config, overrides or [])
+    cfg = load_experiment(config, overrides or []).model
     check_model_config(cfg)
     info = describe(cfg, points)
     if json_output:

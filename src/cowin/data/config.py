@@ -12,6 +12,9 @@ from cowin.errors import ConfigError
 
 DataFormat = Literal["auto", "synthetic", "kitti", "semantickitti", "waymo"]
 
+# The synthetic world's validation scenes are seeded with this constant, never a training seed.
+SYNTHETIC_VAL_SEED = 2**32 - 1
+
 
 @dataclass(frozen=True, kw_only=True)
 class ClassGroup:
@@ -30,10 +33,22 @@ VEHICLE_GROUP = ClassGroup(name="vehicle", members=("Car", "Van", "Truck", "Vehi
 class SyntheticDataConfig:
     """The synthetic world streamed on the fly: scene ``i`` of a split is seeded ``(seed, i)``."""
 
-    seed: int = 0  # training scenes; validation uses `cowin.data.dataset.SYNTHETIC_VAL_SEED`
+    seed: int = 0  # training scenes; validation uses SYNTHETIC_VAL_SEED
     train_scenes: int = 100_000  # distinct training scenes (an epoch walks them once)
     val_scenes: int = 50
     scans_per_scene: int = 1  # consecutive scans of one scene (10 Hz)
+
+    def __post_init__(self) -> None:
+        if self.seed == SYNTHETIC_VAL_SEED:
+            raise ConfigError(
+                f"data.synthetic.seed {self.seed} is reserved for the validation scenes"
+            )
+        if self.seed < 0:
+            raise ConfigError(f"data.synthetic.seed must be >= 0, got {self.seed}")
+        if min(self.train_scenes, self.val_scenes, self.scans_per_scene) < 1:
+            raise ConfigError(
+                "data.synthetic.train_scenes, val_scenes and scans_per_scene must be >= 1"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -88,6 +103,12 @@ class GtSamplingConfig:
     database_frames: int = 200  # frames the database is built from (the training split's first)
     min_points: int = 5  # a database vehicle needs at least this many points
 
+    def __post_init__(self) -> None:
+        if min(self.max_pasted, self.database_frames, self.min_points) < 0:
+            raise ConfigError(
+                "augment.gt_sampling.max_pasted, database_frames and min_points must be >= 0"
+            )
+
 
 @dataclass(frozen=True, kw_only=True)
 class AugmentConfig:
@@ -104,3 +125,14 @@ class AugmentConfig:
     point_dropout: float = 0.0  # fraction of points dropped at random
     jitter_std: float = 0.0  # metres of Gaussian noise on x, y, z
     gt_sampling: GtSamplingConfig = field(default_factory=GtSamplingConfig)
+
+    def __post_init__(self) -> None:
+        low, high = self.scale
+        if not 0 < low <= high:
+            raise ConfigError(
+                f"augment.scale must be (low, high) with 0 < low <= high, got {low, high}"
+            )
+        if self.rotation_deg < 0 or self.jitter_std < 0 or min(self.translation_std) < 0:
+            raise ConfigError("augment.rotation_deg, jitter_std and translation_std must be >= 0")
+        if not 0 <= self.point_dropout < 1:
+            raise ConfigError(f"augment.point_dropout must lie in [0, 1), got {self.point_dropout}")

@@ -3,7 +3,9 @@
 ``c_i = ClassificationHead(q_i)`` gives K + 1 logits (index K = no object); ``m_i =
 MaskEmbeddingHead(q_i)`` a ``mask_dim`` embedding, and the mask logits are its dot product with the
 per-pixel features: ``M_i = sigma(m_i . PixelFeatures)``. The sigmoid is left to the loss and to
-inference; the heads return logits. Both heads are shared by all layers (Mask2Former).
+inference; the heads return logits. Both heads are shared by all layers (Mask2Former). The dense
+product is formed only on demand (`cowin.structures.Predictions.mask_logits`) and, for masked
+attention, on area-pooled features (`attention_keep`).
 """
 
 import torch.nn.functional as F

@@ -2,10 +2,14 @@
 """The mask decoder of Co-Win (§3.3): pixel decoder, N learnable queries, heads after every layer.
 
 In: the backbone's levels F1..F4, the encoder's BEV map ``(B, C, Y, X)`` and (AFN) the GGIT
-tokens ``(B, T, C2)``. Out: `Predictions` with ``class_logits (B, Q, K+1)`` and ``mask_logits
-(B, Q, Y, X)`` at the BEV map's resolution from the last layer, and ``aux`` holding one
-`Predictions` per earlier layer for deep supervision (Mask2Former); in eval mode ``aux`` stays
-empty unless ``aux_in_eval`` (each aux mask product at 400 x 400 x 100 queries: 2 GFLOP, 64 MB).
+tokens ``(B, T, C2)``. Out: `Predictions` of the last layer, ``class_logits (B, Q, K+1)`` and
+``mask_embedding (B, Q, E)``, with the per-pixel embedding ``(B, E, Y, X)`` at the BEV map's
+resolution; the masks are their product, which the decoder never forms (each one at 400 x 400 x 100
+queries is 2 GFLOP and 64 MB): the loss samples the embedding at its points, inference calls
+`Predictions.mask_logits`. ``aux`` holds the earlier predictions for deep supervision
+(Mask2Former): the initial queries' first (``supervise_initial_queries``), then one per layer
+but the last, all sharing the one pixel-embedding tensor; in eval mode it stays empty unless
+``aux_in_eval``.
 
 Size choices (defaults; every one is a config field): 100 queries and a 256-wide decoder with 8
 heads as the brief and Mask2Former; the pixel decoder's deformable encoder is 128 wide (8 heads,
@@ -15,6 +19,7 @@ cost four times the FLOPs of 128/512 on every one of its tokens; the per-pixel e
 it, and the full-resolution FPN step with it).
 """
 
+import dataclasses
 from dataclasses import dataclass
 
 import torch
@@ -22,7 +27,7 @@ from jaxtyping import Float
 from torch import Tensor, nn
 
 from cowin.config import require_at_least_one
-from cowin.decoder.heads import MaskHeads, attention_keep, mask_logits
+from cowin.decoder.heads import MaskHeads, attention_keep
 from cowin.decoder.pixel_decoder import PixelDecoder, flatten_map, sine_position, split_levels
 from cowin.decoder.transformer import DecoderLayer
 from cowin.errors import ConfigError
@@ -47,7 +52,9 @@ class DecoderConfig:
     pixel_ffn_dim: int = 512
     deform_strides: tuple[int, ...] = (8, 16, 32)  # the deformable levels (pixel_decoder.py)
     mask_dim: int = 64
-    aux_in_eval: bool = False  # aux masks only feed deep supervision: skipped in eval mode
+    aux_in_eval: bool = False  # aux predictions only feed deep supervision: none in eval mode
+    # Mask2Former also supervises the heads on the initial queries, before the first layer
+    supervise_initial_queries: bool = True
 
     @property
     def memory_levels(self) -> int:
@@ -70,24 +77,25 @@ def check_decoder_config(cfg: DecoderConfig, strides: list[int]) -> None:
         "pixel_ffn_dim",
         "mask_dim",
     )
-    require_at_least_one(cfg, "decoder", positive)
+    require_at_least_one(cfg, "model.decoder", positive)
     if cfg.hidden_dim % cfg.heads:
         raise ConfigError(
-            f"decoder.hidden_dim {cfg.hidden_dim} is not divisible by heads {cfg.heads}"
+            f"model.decoder.hidden_dim {cfg.hidden_dim} is not divisible by heads {cfg.heads}"
         )
     if cfg.pixel_dim % cfg.pixel_heads:
         raise ConfigError(
-            f"decoder.pixel_dim {cfg.pixel_dim} is not divisible by pixel_heads {cfg.pixel_heads}"
+            f"model.decoder.pixel_dim {cfg.pixel_dim} is not divisible by "
+            f"pixel_heads {cfg.pixel_heads}"
         )
     if not cfg.deform_strides:
-        raise ConfigError("decoder.deform_strides must name at least one level")
+        raise ConfigError("model.decoder.deform_strides must name at least one level")
     try:
         split_levels(strides, cfg.deform_strides)
     except ValueError as err:
-        raise ConfigError(f"decoder.{err}") from None
+        raise ConfigError(f"model.decoder.{err}") from None
     if cfg.layers % cfg.memory_levels:
         raise ConfigError(
-            f"decoder.layers {cfg.layers} is not a multiple of the "
+            f"model.decoder.layers {cfg.layers} is not a multiple of the "
             f"{cfg.memory_levels} memory levels"
         )
 
@@ -147,6 +155,19 @@ class MaskDecoder(nn.Module):
         ]
         return tokens, pos
 
+    def predict(
+        self, queries: Float[Tensor, "B Q C"], pixel: Float[Tensor, "B E Y X"]
+    ) -> Predictions:
+        """The shared heads on one layer's queries; no dense mask (`Predictions.mask_logits`)."""
+        class_logits, mask_embedding = self.heads(queries)
+        return Predictions(class_logits, mask_embedding, pixel)
+
+    def supervised(self, earlier: list[Predictions]) -> list[Predictions]:
+        """The ``aux`` list out of the initial queries' and the layers' earlier predictions."""
+        if not (self.training or self.cfg.aux_in_eval):
+            return []
+        return earlier if self.cfg.supervise_initial_queries else earlier[1:]
+
     def forward(
         self,
         features: list[Float[Tensor, "B _C _Y _X"]],
@@ -159,16 +180,12 @@ class MaskDecoder(nn.Module):
         B, L = bev.shape[0], len(memory)
         queries = self.query_feat[None].expand(B, -1, -1)  # (B, Q, C)
         query_pos = self.query_pos[None]
-        keep = None
-        if self.cfg.masked_attention:  # the first layer's mask comes from the initial queries
-            keep = attention_keep(self.heads(queries)[1], pixel, shapes[0])
-        aux = []
+        predictions = [self.predict(queries, pixel)]  # the initial queries' (Mask2Former)
         for i, layer in enumerate(self.layers):
+            keep = None
+            if self.cfg.masked_attention:  # each layer's mask comes from the prediction before it
+                keep = attention_keep(predictions[-1].mask_embedding, pixel, shapes[i % L])
             queries = layer(queries, query_pos, memory[i % L], memory_pos[i % L], ggit, keep)
-            last = i + 1 == len(self.layers)
-            class_logits, embedding = self.heads(queries)
-            if not last and (self.training or self.cfg.aux_in_eval):
-                aux.append(Predictions(class_logits, mask_logits(embedding, pixel)))
-            if self.cfg.masked_attention and not last:
-                keep = attention_keep(embedding, pixel, shapes[(i + 1) % L])
-        return Predictions(class_logits, mask_logits(embedding, pixel), aux=aux)
+            predictions.append(self.predict(queries, pixel))
+        *earlier, last = predictions
+        return dataclasses.replace(last, aux=self.supervised(earlier))

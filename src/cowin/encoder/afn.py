@@ -4,7 +4,8 @@
 Steps, as in §3.1 and Fig. 3:
 
 1. ROI filter (strict) and voxelisation with per-voxel statistics (`voxelize`), embedded by a
-   linear layer + LayerNorm + ReLU: ``(V, 14) -> (V, voxel_channels)``.
+   linear layer + LayerNorm + ReLU: ``(V, 14) -> (V, voxel_channels)``. The ROI and the square
+   BEV cells are ``model.grid`` (`GridConfig`); a voxel is ``cell x cell x height_bin``.
 2. Tri-plane projection (`TriPlaneProjection`): the embeddings are pooled onto the XY plane
    (over z), the XZ plane (over y) and the YZ plane (over x); each plane gets a 3 x 3 conv, the two
    side planes the trigonometric modulation, each plane the multi-scale dilated denoiser.
@@ -27,7 +28,7 @@ view of ``(B, Y, X, C)``), which the CPU convolutions prefer; use ``reshape``, n
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import ClassVar, Literal
 
 import torch
 from jaxtyping import Float, Int
@@ -40,18 +41,20 @@ from cowin.encoder.height import BandWeighting, height_encoding
 from cowin.encoder.projections import TriPlaneProjection
 from cowin.encoder.voxelize import VOXEL_FEATURES, normalised_features, voxel_grid_shape, voxelize
 from cowin.errors import ConfigError
-from cowin.geometry import Roi
+from cowin.geometry import GridConfig
 from cowin.structures import EncoderOutput, PointBatch
 
 
 @dataclass(frozen=True, kw_only=True)
 class AfnConfig:
-    """The AFN encoder (§3.1). Defaults: KITTI ROI of Fig. 3, BEV 400 x 400, 8 height bins."""
+    """The AFN encoder (§3.1); its ROI and cells are ``model.grid``'s (default: 8 height bins)."""
 
-    x_range: tuple[float, float] = (0.0, 80.0)
-    y_range: tuple[float, float] = (-40.0, 40.0)
-    z_range: tuple[float, float] = (-3.0, 1.0)
-    voxel_size: tuple[float, float, float] = (0.2, 0.2, 0.5)
+    moved_keys: ClassVar[dict[str, str]] = {
+        "voxel_size": "model.grid.cell_size (square cells) and model.afn.height_bin",
+        **{key: f"model.grid.{key}" for key in ("x_range", "y_range", "z_range")},
+    }
+
+    height_bin: float = 0.5  # metres: voxels are (cell_size, cell_size, height_bin)
     channels: int = 64  # C of the BEV map handed to the backbone
     voxel_channels: int = 16  # width of the voxel embedding pooled onto the planes
     plane_channels: int = 16  # width of each plane's features (the XY plane is 400 x 400: thin)
@@ -77,8 +80,8 @@ class AfnConfig:
     use_ggit: bool = True
 
     def __post_init__(self) -> None:
-        roi = self.roi  # raises ConfigError on empty ranges
-        voxel_grid_shape(roi, self.voxel_size)  # raises unless the voxels tile the ROI
+        if not (math.isfinite(self.height_bin) and self.height_bin > 0):
+            raise ConfigError(f"model.afn.height_bin must be positive, got {self.height_bin}")
         positive = (
             "channels",
             "voxel_channels",
@@ -90,25 +93,36 @@ class AfnConfig:
             "ggit_cluster_grid",
             "ggit_density_peaks",
         )
-        require_at_least_one(self, "afn", positive)
+        require_at_least_one(self, "model.afn", positive)
         if self.density_window < 1 or self.density_window % 2 == 0:
-            raise ConfigError(f"afn.density_window must be odd, got {self.density_window}")
+            raise ConfigError(f"model.afn.density_window must be odd, got {self.density_window}")
         if self.ground_iterations < 0:
-            raise ConfigError(f"afn.ground_iterations must be >= 0, got {self.ground_iterations}")
+            raise ConfigError(
+                f"model.afn.ground_iterations must be >= 0, got {self.ground_iterations}"
+            )
         for name in ("ground_cell", "ground_inlier_threshold"):
             if not getattr(self, name) > 0:
-                raise ConfigError(f"afn.{name} must be positive, got {getattr(self, name)}")
+                raise ConfigError(f"model.afn.{name} must be positive, got {getattr(self, name)}")
         if not math.isfinite(self.trig_alpha_init):
-            raise ConfigError(f"afn.trig_alpha_init must be finite, got {self.trig_alpha_init}")
+            raise ConfigError(
+                f"model.afn.trig_alpha_init must be finite, got {self.trig_alpha_init}"
+            )
 
-    @property
-    def roi(self) -> Roi:
-        return Roi(x_range=self.x_range, y_range=self.y_range, z_range=self.z_range)
 
-    @property
-    def grid_shape(self) -> tuple[int, int, int]:
-        """``(Z, Y, X)`` voxels."""
-        return voxel_grid_shape(self.roi, self.voxel_size)
+def voxel_size(cfg: AfnConfig, grid: GridConfig) -> tuple[float, float, float]:
+    """``(x, y, z)`` metres of a voxel: the grid's square cell, ``height_bin`` high."""
+    return (grid.cell_size, grid.cell_size, cfg.height_bin)
+
+
+def voxel_grid(cfg: AfnConfig, grid: GridConfig) -> tuple[int, int, int]:
+    """``(Z, Y, X)`` voxels; `ConfigError` naming the keys unless the height bins tile z."""
+    try:  # x and y tile already (`GridConfig`), so only z can fail here
+        return voxel_grid_shape(grid.roi, voxel_size(cfg, grid))
+    except ConfigError as err:
+        raise ConfigError(
+            f"model.afn.height_bin {cfg.height_bin} m must tile model.grid.z_range "
+            f"{grid.z_range}: {err}"
+        ) from None
 
 
 class BevProjection(nn.Module):
@@ -139,11 +153,11 @@ class BevProjection(nn.Module):
 class AfnEncoder(nn.Module):
     """Points -> BEV map and GGIT tokens (§3.1; the module docstring lists the steps)."""
 
-    def __init__(self, cfg: AfnConfig) -> None:
+    def __init__(self, cfg: AfnConfig, grid: GridConfig) -> None:
         super().__init__()
-        self.cfg = cfg
-        self.roi = cfg.roi
-        Z, Y, X = cfg.grid_shape
+        Z, Y, X = voxel_grid(cfg, grid)  # raises before any allocation
+        self.cfg, self.grid = cfg, grid
+        self.roi, self.voxel_size = grid.roi, voxel_size(cfg, grid)
         self.out_channels = cfg.channels
         self.ggit_dim: int | None = cfg.ggit_dim if cfg.use_ggit else None
         self.bev_shape = (Y, X)
@@ -154,8 +168,8 @@ class AfnEncoder(nn.Module):
         )
         self.projections = TriPlaneProjection(
             in_channels=cfg.voxel_channels, out_channels=cfg.plane_channels,
-            grid_shape=cfg.grid_shape, voxel_size=cfg.voxel_size,
-            low=(cfg.x_range[0], cfg.y_range[0], cfg.z_range[0]),
+            grid_shape=(Z, Y, X), voxel_size=self.voxel_size,
+            low=(grid.x_range[0], grid.y_range[0], grid.z_range[0]),
             use_side_planes=cfg.use_projections, denoise=cfg.use_denoise, pool=cfg.plane_pool,
             alpha_shape=cfg.trig_alpha, alpha_init=cfg.trig_alpha_init,
         )  # fmt: skip
@@ -187,7 +201,7 @@ class AfnEncoder(nn.Module):
     def _height(self, fused: Tensor, voxels_features: Tensor) -> Tensor:
         if not self.cfg.use_height_encoding:
             return fused
-        low, high = self.cfg.z_range
+        low, high = self.grid.z_range
         mean_z = voxels_features[:, VOXEL_FEATURES.index("mean_z")]
         encoding = height_encoding((mean_z - low) / (high - low), self.cfg.height_bands,
                                    self.cfg.height_weighting)  # fmt: skip
@@ -195,8 +209,8 @@ class AfnEncoder(nn.Module):
 
     def forward(self, points: PointBatch) -> EncoderOutput:
         cfg, B = self.cfg, points.batch_size
-        voxels = voxelize(points, self.roi, cfg.voxel_size, cfg.density_window)
-        embedded = self.embed(normalised_features(voxels, self.roi, cfg.voxel_size))  # (V, C_v)
+        voxels = voxelize(points, self.roi, self.voxel_size, cfg.density_window)
+        embedded = self.embed(normalised_features(voxels, self.roi, self.voxel_size))  # (V, C_v)
         planes = self.projections(embedded, voxels.coords, B)  # [XZ, YZ,] XY: each (V, C_p)
         fused = self._fuse(planes, voxels.coords[:, 0], B)  # (V, C_p)
         fused = self._height(fused, voxels.features)  # (V, C_p + 2L)

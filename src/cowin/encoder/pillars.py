@@ -3,7 +3,7 @@
 ``PointBatch (N, 4)`` -> ``EncoderOutput(bev (B, C, Y, X), ggit=None)``:
 
 1. ROI filter and pillars = voxels spanning the whole z range (`cowin.encoder.voxelize`,
-   with voxel size ``(cell, cell, z extent)``); integer pillar coordinates stay integer;
+   with voxel size ``(cell, cell, z extent)`` of ``model.grid``); pillar coordinates stay integer;
 2. each point decorated with its offsets to its pillar's mean (x_c, y_c, z_c) and to the
    pillar's centre (x_p, y_p): 9 features ``(x, y, z, i, x_c, y_c, z_c, x_p, y_p)``, the metric
    ones divided by the ROI extent / cell size so they are O(1);
@@ -15,6 +15,7 @@ scatter takes every point, so nothing is dropped at random and the result is det
 """
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import torch
 import torch.nn.functional as F
@@ -23,7 +24,7 @@ from torch import Tensor, nn
 
 from cowin.encoder.voxelize import VOXEL_FEATURES, scatter_to_bev, voxel_centres, voxelize
 from cowin.errors import ConfigError
-from cowin.geometry import BevGrid, Roi
+from cowin.geometry import GridConfig
 from cowin.structures import EncoderOutput, PointBatch
 
 POINT_FEATURES = 9  # x, y, z, intensity, 3 offsets to the pillar mean, 2 to the pillar centre
@@ -31,50 +32,40 @@ POINT_FEATURES = 9  # x, y, z, intensity, 3 offsets to the pillar mean, 2 to the
 
 @dataclass(frozen=True, kw_only=True)
 class PillarsConfig:
-    """ROI and BEV grid (KITTI default: x 0..80, y -40..40 at 0.2 m -> 400 x 400) and width."""
+    """The pillar feature width; the ROI and the cells (= pillar footprints) are ``model.grid``."""
 
-    x_range: tuple[float, float] = (0.0, 80.0)
-    y_range: tuple[float, float] = (-40.0, 40.0)
-    z_range: tuple[float, float] = (-3.0, 1.0)
-    cell_size: float = 0.2  # metres per BEV cell (= pillar footprint)
+    moved_keys: ClassVar[dict[str, str]] = {
+        key: f"model.grid.{key}" for key in ("x_range", "y_range", "z_range", "cell_size")
+    }
+
     out_channels: int = 64
 
     def __post_init__(self) -> None:
         if self.out_channels < 1:
-            raise ConfigError(f"pillars.out_channels must be >= 1, got {self.out_channels}")
-        BevGrid.from_roi(self.roi, self.cell_size)  # raises ConfigError on a bad grid
+            raise ConfigError(f"model.pillars.out_channels must be >= 1, got {self.out_channels}")
 
-    @property
-    def roi(self) -> Roi:
-        return Roi(x_range=self.x_range, y_range=self.y_range, z_range=self.z_range)
 
-    @property
-    def bev_shape(self) -> tuple[int, int]:
-        """``(Y, X)`` cells of the BEV map."""
-        return BevGrid.from_roi(self.roi, self.cell_size).shape
-
-    @property
-    def pillar_size(self) -> tuple[float, float, float]:
-        """Voxel size ``(x, y, z)`` of a pillar: one cell wide, the whole ROI high."""
-        return (self.cell_size, self.cell_size, self.z_range[1] - self.z_range[0])
+def pillar_size(grid: GridConfig) -> tuple[float, float, float]:
+    """Voxel size ``(x, y, z)`` of a pillar: one cell wide, the whole ROI high."""
+    return (grid.cell_size, grid.cell_size, grid.z_range[1] - grid.z_range[0])
 
 
 def decorate_points(
     points: Float[Tensor, "N 4"],
     pillar_mean: Float[Tensor, "N 3"],
     pillar_centre: Float[Tensor, "N 3"],
-    cfg: PillarsConfig,
+    grid: GridConfig,
 ) -> Float[Tensor, "N 9"]:
     """PointPillars' 9 point features, scaled to O(1) (coordinates over the ROI extent)."""
-    low = points.new_tensor([cfg.x_range[0], cfg.y_range[0], cfg.z_range[0]])
-    extent = points.new_tensor([cfg.x_range[1], cfg.y_range[1], cfg.z_range[1]]) - low
+    low = points.new_tensor([grid.x_range[0], grid.y_range[0], grid.z_range[0]])
+    extent = points.new_tensor([grid.x_range[1], grid.y_range[1], grid.z_range[1]]) - low
     xyz = points[:, :3]
     return torch.cat(
         [
             (xyz - low) / extent,
             points[:, 3:4],
-            (xyz - pillar_mean) / cfg.cell_size,
-            (xyz[:, :2] - pillar_centre[:, :2]) / cfg.cell_size,
+            (xyz - pillar_mean) / grid.cell_size,
+            (xyz[:, :2] - pillar_centre[:, :2]) / grid.cell_size,
         ],
         dim=1,
     )
@@ -113,23 +104,23 @@ class PillarFeatureNet(nn.Module):
 class PointPillarsEncoder(nn.Module):
     """Points -> BEV pillar-feature map ``(B, out_channels, Y, X)``; no GGIT tokens (§4.4)."""
 
-    def __init__(self, cfg: PillarsConfig) -> None:
+    def __init__(self, cfg: PillarsConfig, grid: GridConfig) -> None:
         super().__init__()
-        self.cfg = cfg
+        self.cfg, self.grid = cfg, grid
+        self.roi, self.pillar_size = grid.roi, pillar_size(grid)
         self.out_channels = cfg.out_channels
-        self.bev_shape = cfg.bev_shape
+        self.bev_shape = grid.bev.shape
         self.net = PillarFeatureNet(cfg.out_channels)
 
     def forward(self, points: PointBatch) -> EncoderOutput:
-        cfg = self.cfg
-        pillars = voxelize(points, cfg.roi, cfg.pillar_size)  # Z = 1: (b, 0, y, x) per pillar
+        pillars = voxelize(points, self.roi, self.pillar_size)  # Z = 1: (b, 0, y, x) per pillar
         inside = pillars.point_to_voxel >= 0
         pillar_of_point = pillars.point_to_voxel[inside]
         kept = points.points[inside]
         first = VOXEL_FEATURES.index("mean_x")
         mean = pillars.features[:, first : first + 3]  # mean x, y, z of each pillar, metres
-        centre = voxel_centres(pillars.coords, cfg.roi, cfg.pillar_size)
-        decorated = decorate_points(kept, mean[pillar_of_point], centre[pillar_of_point], cfg)
+        centre = voxel_centres(pillars.coords, self.roi, self.pillar_size)
+        decorated = decorate_points(kept, mean[pillar_of_point], centre[pillar_of_point], self.grid)
         pooled = max_per_pillar(self.net(decorated), pillar_of_point, pillars.num_voxels)
         bev = scatter_to_bev(pooled, pillars.coords, points.batch_size, self.bev_shape)
         return EncoderOutput(bev=bev, ggit=None)

@@ -7,7 +7,7 @@ from cowin.geometry.boxes import (
     points_in_boxes,
     rotate_boxes_z,
 )
-from cowin.geometry.grid import BevGrid, Roi
+from cowin.geometry.grid import BevGrid, GridConfig, Roi
 from cowin.geometry.inside import point_indices_in_boxes
 from cowin.geometry.iou import bev_intersection, bev_iou, iou_3d
 from cowin.geometry.raster import (
@@ -26,6 +26,7 @@ from cowin.geometry.rect import (
 
 __all__ = [
     "BevGrid",
+    "GridConfig",
     "Roi",
     "bev_corners",
     "bev_intersection",

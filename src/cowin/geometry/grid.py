@@ -1,4 +1,8 @@
-"""The region of interest and the BEV grid: metres <-> cells (rows are y, columns are x)."""
+"""The region of interest and the BEV grid: metres <-> cells (rows are y, columns are x).
+
+`GridConfig` is the one place a config writes them (``model.grid``): the encoders, the targets,
+post-processing and evaluation all read the same ROI and cell size from it (§3.1).
+"""
 
 import math
 from dataclasses import dataclass
@@ -113,3 +117,36 @@ class BevGrid:
 
     def y_centres(self) -> Float[np.ndarray, " Y"]:
         return self.y_range[0] + (np.arange(self.ny) + 0.5) * self.cell_size
+
+
+@dataclass(frozen=True, kw_only=True)
+class GridConfig:
+    """The model's ROI and square BEV cells (``model.grid``). Defaults: KITTI, Fig. 3, 400 x 400."""
+
+    x_range: tuple[float, float] = (0.0, 80.0)  # metres, LiDAR frame
+    y_range: tuple[float, float] = (-40.0, 40.0)
+    z_range: tuple[float, float] = (-3.0, 1.0)
+    cell_size: float = 0.2  # metres per BEV cell, along x and y alike
+
+    def __post_init__(self) -> None:
+        for name in ("x_range", "y_range", "z_range"):
+            low, high = getattr(self, name)
+            if not (math.isfinite(low) and math.isfinite(high) and low < high):
+                raise ConfigError(
+                    f"model.grid.{name} must be finite (low, high) with low < high, got {low, high}"
+                )
+        if not (math.isfinite(self.cell_size) and self.cell_size > 0):
+            raise ConfigError(f"model.grid.cell_size must be positive, got {self.cell_size}")
+        for name in ("x_range", "y_range"):
+            try:
+                _cells(*getattr(self, name), self.cell_size, name[0])
+            except ConfigError as err:  # say which key to change
+                raise ConfigError(f"model.grid.{name}: {err}") from None
+
+    @property
+    def roi(self) -> Roi:
+        return Roi(x_range=self.x_range, y_range=self.y_range, z_range=self.z_range)
+
+    @property
+    def bev(self) -> BevGrid:
+        return BevGrid.from_roi(self.roi, self.cell_size)

@@ -1,8 +1,40 @@
-"""The set-prediction loss of Co-Win (§3.4): Hungarian matching, then CE + BCE + Dice per layer."""
+# ruff: noqa: N806  (STYLE.md 3.2: single capitals are dimension sizes from the glossary)
+"""The set-prediction loss of Co-Win (§3.4): Hungarian matching, then CE + BCE + Dice per layer.
+
+Every supervised decoder layer is matched on its own (`HungarianMatcher`), then scored with a
+cross-entropy over K + 1 classes (unmatched queries target "no object", weighted
+``no_object_weight``) and, per matched pair, a BCE and a Dice loss on ``num_points`` points chosen
+by Mask2Former's importance sampling. Points in ignored cells weigh zero. The readings are in
+``docs/loss.md``.
+
+Memory at the KITTI config (B = 2, Q = 100, E = 64, Y = X = 400, N = 12,544, 7 layers), P matched
+pairs per layer: matching holds (E + Q) * N floats, 8 MB, per sample; a layer keeps its point
+logits, points, targets and weights for backward (about 10 tensors of P * N: 20 MB at P = 40);
+sampling the embedding works in chunks of at most 64 MiB (plus an einsum copy, and the gradient in
+backward), and one sample's matched masks are cast to fp32 for sampling (13 MB at 20 targets).
+Measured on CPU at P = 40 (20 targets per sample): +0.24 GB peak in forward, +0.38 GB in
+backward including the 82 MB gradient of the pixel embedding. Keeping the sampled (P, E, N)
+features for backward would cost 0.9 GB, and so would the dense (B, Q, Y, X) logits of 7 layers
+before any of the loss's intermediates.
+"""
 
 from dataclasses import dataclass
 
+import torch
+import torch.nn.functional as F
+from jaxtyping import Float
+from torch import Tensor, nn
+
+from cowin.conventions import no_object_index
 from cowin.errors import ConfigError
+from cowin.losses.matcher import HungarianMatcher, Match, ignore_weight
+from cowin.losses.point_sample import (
+    cell_centres,
+    importance_points,
+    point_sample,
+    sample_mask_logits,
+)
+from cowin.structures import Predictions, Targets
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -21,9 +53,214 @@ class LossConfig:
     oversample: float = 3.0  # importance sampling (Mask2Former)
     importance: float = 0.75
     deep_supervision: bool = True  # a loss on every decoder layer's prediction
+    # Every cell centre, once, instead of random points in both the matcher and the loss: exact
+    # (bilinear sampling at a centre is the cell's value), for tests and small maps.
+    all_cells: bool = False
 
     def __post_init__(self) -> None:
         if self.num_points < 1 or self.match_points < 1:
             raise ConfigError("loss.num_points and loss.match_points must be >= 1")
         if self.oversample < 1.0 or not 0.0 <= self.importance <= 1.0:
             raise ConfigError("loss.oversample must be >= 1 and loss.importance in [0, 1]")
+
+
+def bce_loss(
+    logits: Float[Tensor, "_pairs N"],
+    targets: Float[Tensor, "_pairs N"],
+    weight: Float[Tensor, "_pairs N"],
+) -> Float[Tensor, " _pairs"]:
+    """Sigmoid BCE of each pair, averaged over its weighted points."""
+    bce = F.binary_cross_entropy_with_logits(logits, targets, reduction="none")
+    return (bce * weight).sum(dim=-1) / weight.sum(dim=-1).clamp(min=1.0)
+
+
+def dice_loss(
+    logits: Float[Tensor, "_pairs N"],
+    targets: Float[Tensor, "_pairs N"],
+    weight: Float[Tensor, "_pairs N"],
+) -> Float[Tensor, " _pairs"]:
+    """Dice of each pair over its weighted points: ``1 - (2 |p t| + 1) / (|p| + |t| + 1)``."""
+    probs = logits.sigmoid() * weight
+    targets = targets * weight
+    numerator = 2.0 * (probs * targets).sum(dim=-1)
+    return 1.0 - (numerator + 1.0) / (probs.sum(dim=-1) + targets.sum(dim=-1) + 1.0)
+
+
+def to_fp32(layers: list[Predictions]) -> list[Predictions]:
+    """The layers in fp32 (without ``aux``); a tensor they share is cast once.
+
+    All layers share the pixel embedding: one copy per layer would be 82 MB each under bf16 at the
+    KITTI config.
+    """
+    cast: dict[int, Tensor] = {}
+
+    def fp32(tensor: Tensor) -> Tensor:
+        if id(tensor) not in cast:
+            cast[id(tensor)] = tensor.float()
+        return cast[id(tensor)]
+
+    return [
+        Predictions(fp32(p.class_logits), fp32(p.mask_embedding), fp32(p.pixel_embedding))
+        for p in layers
+    ]
+
+
+def connected_zero(layer: Predictions) -> Tensor:
+    """A zero that is part of the graph of the mask tensors (zero, not missing, gradients)."""
+    return layer.mask_embedding.flatten()[:0].sum() + layer.pixel_embedding.flatten()[:0].sum()
+
+
+class SetCriterion(nn.Module):
+    """Predictions x targets -> the weighted loss terms of every supervised layer (§3.4).
+
+    Names follow Mask2Former: ``loss_ce``, ``loss_bce``, ``loss_dice`` for the last layer and
+    ``loss_ce_{i}`` ... for ``preds.aux[i]``; the total loss is the sum of the values.
+    """
+
+    def __init__(self, cfg: LossConfig, num_classes: int) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.num_classes = num_classes
+        self.matcher = HungarianMatcher(
+            cost_class=cfg.cost_class,
+            cost_bce=cfg.cost_bce,
+            cost_dice=cfg.cost_dice,
+            match_points=cfg.match_points,
+            all_cells=cfg.all_cells,
+        )
+
+    def forward(
+        self,
+        preds: Predictions,
+        targets: list[Targets],
+        *,
+        num_masks: float | None = None,
+        generator: torch.Generator | None = None,
+    ) -> dict[str, Tensor]:
+        """Every term, already weighted.
+
+        Args:
+            num_masks: the mask terms' normaliser. Under DDP the trainer passes the target count
+                all-reduced over the ranks and divided by the world size (Mask2Former), so every
+                rank divides by the same mean; None counts the local batch. Clamped at >= 1.
+            generator: the source of the random points; None draws from the global RNG of the
+                predictions' device (reproducible under ``torch.manual_seed``).
+        """
+        self.check(preds, targets)
+        if num_masks is None:
+            num_masks = float(sum(t.num_instances for t in targets))
+        num_masks = max(float(num_masks), 1.0)
+        layers = preds.layers if self.cfg.deep_supervision else [preds]
+        suffixes = [f"_{i}" for i in range(len(layers) - 1)] + [""]
+        losses: dict[str, Tensor] = {}
+        # The loss runs in fp32 even after a bf16 forward: sigmoid, BCE and Dice sums need it.
+        with torch.autocast(preds.pixel_embedding.device.type, enabled=False):
+            for layer, suffix in zip(to_fp32(layers), suffixes, strict=True):
+                terms = self.layer_loss(layer, targets, num_masks, generator)
+                losses.update({name + suffix: value for name, value in terms.items()})
+        return losses
+
+    def check(self, preds: Predictions, targets: list[Targets]) -> None:
+        """Raise on predictions and targets that do not fit each other."""
+        B, _, K1 = preds.class_logits.shape
+        if self.num_classes + 1 != K1 or len(targets) != B:
+            raise ValueError(
+                f"expected {B} targets and {self.num_classes} + 1 class logits, "
+                f"got {len(targets)} targets and {K1} logits"
+            )
+        grid = preds.pixel_embedding.shape[2:]
+        for target in targets:
+            if target.masks.shape[1:] != grid or target.ignore.shape != grid:
+                raise ValueError(f"target masks {tuple(target.masks.shape)} do not fit {grid}")
+            if ((target.labels < 0) | (target.labels >= self.num_classes)).any():
+                raise ValueError(f"target labels must lie in [0, {self.num_classes})")
+
+    def layer_loss(
+        self,
+        layer: Predictions,
+        targets: list[Targets],
+        num_masks: float,
+        generator: torch.Generator | None,
+    ) -> dict[str, Tensor]:
+        """The three weighted terms of one layer, matched on its own."""
+        matches = self.matcher(layer, targets, generator=generator)
+        bce, dice = self.mask_losses(layer, targets, matches, generator)
+        return {
+            "loss_ce": self.cfg.class_weight
+            * self.class_loss(layer.class_logits, targets, matches),
+            "loss_bce": self.cfg.bce_weight * bce / num_masks,
+            "loss_dice": self.cfg.dice_weight * dice / num_masks,
+        }
+
+    def class_loss(
+        self, class_logits: Float[Tensor, "B Q K1"], targets: list[Targets], matches: list[Match]
+    ) -> Tensor:
+        """CE over K + 1 classes; unmatched queries target "no object" (weight no_object_weight)."""
+        B, Q, K1 = class_logits.shape
+        no_object = no_object_index(K1 - 1)
+        classes = torch.full((B, Q), no_object, dtype=torch.int64, device=class_logits.device)
+        for b, ((pred_index, target_index), target) in enumerate(
+            zip(matches, targets, strict=True)
+        ):
+            classes[b, pred_index] = target.labels[target_index]
+        weight = torch.ones(K1, device=class_logits.device)
+        weight[no_object] = self.cfg.no_object_weight
+        # (B, Q, K+1) -> (B*Q, K+1); the mean is weighted by the targets' class weights (DETR).
+        return F.cross_entropy(class_logits.flatten(0, 1), classes.flatten(), weight=weight)
+
+    def mask_losses(
+        self,
+        layer: Predictions,
+        targets: list[Targets],
+        matches: list[Match],
+        generator: torch.Generator | None,
+    ) -> tuple[Tensor, Tensor]:
+        """BCE and Dice summed over the matched pairs of the batch (not yet normalised)."""
+        bce, dice = [], []
+        for b, ((pred_index, target_index), target) in enumerate(
+            zip(matches, targets, strict=True)
+        ):
+            if len(pred_index) == 0:
+                continue
+            embedding = layer.mask_embedding[b, pred_index]  # (pairs, E)
+            pixel = layer.pixel_embedding[b]
+            ignore = target.ignore[None, None].float()  # (1, 1, Y, X)
+            points = self.pair_points(embedding, pixel, ignore, generator)
+            logits = sample_mask_logits(embedding, pixel, points)
+            # Targets sampled bilinearly from the float masks, as Mask2Former does.
+            masks = point_sample(target.masks[target_index, None].float(), points)[:, 0]
+            weight = ignore_weight(ignore, points.reshape(1, -1, 2)).view_as(logits)
+            bce.append(bce_loss(logits, masks, weight))
+            dice.append(dice_loss(logits, masks, weight))
+        if not bce:  # no target in the batch: zero mask terms, still in the graph
+            return connected_zero(layer), connected_zero(layer)
+        return torch.cat(bce).sum(), torch.cat(dice).sum()
+
+    @torch.no_grad()
+    def pair_points(
+        self,
+        embedding: Float[Tensor, "_pairs E"],
+        pixel: Float[Tensor, "E Y X"],
+        ignore: Float[Tensor, "1 1 Y X"],
+        generator: torch.Generator | None,
+    ) -> Float[Tensor, "_pairs N 2"]:
+        """Each pair's loss points: importance-sampled, or every cell centre (``all_cells``)."""
+        pairs, (Y, X) = embedding.shape[0], pixel.shape[1:]
+        if self.cfg.all_cells:
+            return cell_centres(Y, X, device=pixel.device).expand(pairs, -1, -1)
+
+        def uncertainty(candidates: Float[Tensor, "_pairs N 2"]) -> Float[Tensor, "_pairs N"]:
+            # Mask2Former's -|logit|; ignored points, which weigh zero, come last.
+            logits = sample_mask_logits(embedding, pixel, candidates)
+            ignored = ignore_weight(ignore, candidates.reshape(1, -1, 2)).view_as(logits) == 0
+            return (-logits.abs()).masked_fill(ignored, -torch.inf)
+
+        return importance_points(
+            uncertainty,
+            pairs,
+            self.cfg.num_points,
+            oversample=self.cfg.oversample,
+            importance=self.cfg.importance,
+            device=pixel.device,
+            generator=generator,
+        )

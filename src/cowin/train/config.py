@@ -23,17 +23,15 @@ class TrainConfig:
     seed: int = 0
     threads: int = 0  # torch threads per process (0: the cores available / processes)
     log_every: int = 10
-    val_every: int = 500  # 0: only at the end
+    val_every: int = 500  # validation (metrics + a BEV picture in TensorBoard); 0: at the end only
     checkpoint_every: int = 500
-    image_every: int = 500  # a BEV image of predictions against targets in TensorBoard (0: never)
     best_metric: str = "mask_ap50"
 
     def __post_init__(self) -> None:
         for name in ("steps", "batch_size", "accumulate"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"train.{name} must be >= 1, got {getattr(self, name)}")
-        for name in ("warmup_steps", "threads", "log_every", "val_every", "checkpoint_every",
-                     "image_every"):
+        for name in ("warmup_steps", "threads", "log_every", "val_every", "checkpoint_every"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"train.{name} must be >= 0, got {getattr(self, name)}")
         if not self.lr > 0 or self.weight_decay < 0 or self.backbone_lr_mult < 0:

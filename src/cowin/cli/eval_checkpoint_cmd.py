@@ -1,0 +1,53 @@
+"""``cowin evaluate checkpoint``: predict a whole split with a checkpoint, then score it.
+
+The config travels inside the checkpoint; ``--data`` points it at a dataset folder (or the
+synthetic world) and ``--set`` may change what does not touch the weights (post-processing
+thresholds, ``data.val_frames``, batch size). Every metric that fits the layout is printed: BEV
+mask AP / AP50 / AP70 and mIoU always, the official KITTI Car AP (BEV, 3D) on KITTI-layout data.
+"""
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cowin.cli._common import user_errors
+from cowin.cli.train_cmd import data_overrides
+
+
+@user_errors
+def evaluate_checkpoint(
+    checkpoint: Annotated[Path, typer.Option("--checkpoint", help="A .pt file of cowin train.")],
+    data: Annotated[
+        str | None,
+        typer.Option("--data", help="Dataset folder or 'synthetic' (default: the run's)."),
+    ] = None,
+    split: Annotated[str, typer.Option("--split", help="train or val.")] = "val",
+    overrides: Annotated[
+        list[str] | None, typer.Option("--set", help="Override a config key: key.sub=value.")
+    ] = None,
+    device: Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")] = "auto",
+    as_json: Annotated[bool, typer.Option("--json", help="Print every number as JSON.")] = False,
+) -> None:
+    """Score a checkpoint on a split with every metric that fits its layout."""
+    from cowin.errors import CowinError
+    from cowin.eval.model_eval import evaluate_on_split
+    from cowin.train import checkpoint as ckpt
+    from cowin.train.distributed import World
+    from cowin.train.trainer import resolve_device
+
+    if split not in ("train", "val"):
+        raise CowinError(f"--split must be train or val, got {split!r}")
+    payload = ckpt.load_checkpoint(checkpoint, resumable=False)
+    cfg = ckpt.config_of(payload, checkpoint, data_overrides(data) + (overrides or []))
+    model = ckpt.model_from_checkpoint(payload, cfg, checkpoint)
+    report = evaluate_on_split(model, cfg, split, resolve_device(device, World()))
+    report = {"checkpoint": str(checkpoint), "step": payload.get("step"), **report}
+    typer.echo(json.dumps(report, indent=2) if as_json else _table(report))
+
+
+def _table(report: dict) -> str:
+    lines = [f"{report['checkpoint']} (step {report['step']}), {report['frames']} frames"]
+    lines += [f"  {name:<26}{value:>8.2f}" for name, value in report["metrics"].items()]
+    return "\n".join(lines)

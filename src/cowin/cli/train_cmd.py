@@ -1,0 +1,85 @@
+"""``cowin train``: train Co-Win (or an ablation row) on a dataset folder or the synthetic world.
+
+``--data synthetic`` streams the synthetic world from its seed (no disk); a folder is read in its
+own layout (KITTI, SemanticKITTI, Waymo v2; ``data.format`` auto-detects). Under ``torchrun
+--nproc_per_node=N -m cowin train ...`` every process trains its share (gloo on CPU, nccl on GPU).
+"""
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from cowin.cli._common import user_errors
+
+
+def data_overrides(data: str | None) -> list[str]:
+    """``--data synthetic`` or ``--data DIR`` as config overrides (applied before ``--set``)."""
+    if data is None:
+        return []
+    if data == "synthetic":
+        return ["data.format=synthetic", "data.root=''"]
+    import yaml
+
+    return [f"data.root={yaml.safe_dump(str(Path(data)), default_style=chr(39)).strip()}"]
+
+
+def resolve_config(
+    config: Path | None, data: str | None, overrides: list[str], out: Path, resume: bool
+):
+    """The run's config: the YAML file (or, resuming without one, the run's own), then --data,
+    then --set."""
+    from cowin.config import apply_overrides, build_dataclass, read_yaml, to_plain
+    from cowin.errors import CowinError
+    from cowin.experiment import ExperimentConfig
+    from cowin.train.run_dir import read_run_config
+
+    if config is None and not resume:
+        raise CowinError("--config is required (it may be left out only with --resume)")
+    base = read_yaml(config) if config is not None else to_plain(read_run_config(out))
+    return build_dataclass(
+        ExperimentConfig, apply_overrides(base, data_overrides(data) + overrides)
+    )
+
+
+@user_errors
+def train(
+    out: Annotated[Path, typer.Option("--out", help="The run folder (checkpoints, logs).")],
+    config: Annotated[
+        Path | None, typer.Option("--config", help="Experiment YAML, e.g. configs/tiny.yaml.")
+    ] = None,
+    data: Annotated[
+        str | None, typer.Option("--data", help="A dataset folder, or 'synthetic' (streamed).")
+    ] = None,
+    overrides: Annotated[
+        list[str] | None, typer.Option("--set", help="Override a config key: key.sub=value.")
+    ] = None,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the run in --out.")] = False,
+    max_minutes: Annotated[
+        float | None,
+        typer.Option("--max-minutes", help="Wall-clock budget; stops with a checkpoint."),
+    ] = None,
+    device: Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")] = "auto",
+    progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
+) -> None:
+    """Train a model; a non-empty --out is refused unless --resume continues the run in it."""
+    from cowin.errors import CowinError
+    from cowin.train.distributed import world_from_env
+    from cowin.train.trainer import fit
+
+    if data is None and not resume:
+        raise CowinError("--data is required: a dataset folder or 'synthetic'")
+    if max_minutes is not None and not max_minutes > 0:
+        raise CowinError(f"--max-minutes must be positive, got {max_minutes}")
+    cfg = resolve_config(config, data, overrides or [], out, resume)
+    result = fit(cfg, out, resume=resume, max_minutes=max_minutes, device=device, progress=progress)
+    if not world_from_env().is_main:
+        return
+    state = result.state
+    how = "stopped by the --max-minutes budget" if result.stopped_by_budget else "finished"
+    typer.echo(
+        f"{how} at step {state.step}/{cfg.train.steps} after {state.seconds / 60:.1f} min "
+        f"({state.skipped_steps} skipped steps); checkpoint {out / 'last.pt'}"
+    )
+    for name, value in result.final_metrics.items():
+        typer.echo(f"  val {name}: {value:.2f}")

@@ -1,0 +1,132 @@
+"""Training augmentation of a `LabelledCloud`, before rasterising (§4.1).
+
+Pure functions of (cloud, parameters): the points, every box, every polygon (footprints, the
+camera view, ignore regions) and the per-point flags move together, so the masks and ignore cells
+rasterised afterwards (`cowin.data.targets.to_sample`) follow the points exactly. The random
+parameters come from an explicit `numpy.random.Generator`. Order (OpenPCDet's): flip across the
+x axis, rotation about z, scaling, translation, then point dropout and jitter.
+"""
+
+import math
+from collections.abc import Callable
+from dataclasses import replace
+
+import numpy as np
+from jaxtyping import Float, Float32
+
+from cowin.conventions import wrap_angle
+from cowin.data.config import AugmentConfig
+from cowin.data.targets import LabelledCloud, select_points
+from cowin.geometry import rotate_boxes_z
+
+PolygonMap = Callable[[Float[np.ndarray, "V 2"]], Float[np.ndarray, "V 2"]]
+
+
+def _map_polygons(cloud: LabelledCloud, xy_map: PolygonMap) -> dict[str, object]:
+    """The polygon fields of ``cloud`` with ``xy_map`` applied to each ``(V, 2)`` polygon."""
+    return {
+        "footprints": tuple(xy_map(polygon) for polygon in cloud.footprints),
+        "view": None if cloud.view is None else xy_map(cloud.view),
+        "ignore_polygons": tuple(xy_map(polygon) for polygon in cloud.ignore_polygons),
+    }
+
+
+def _with_xyz(cloud: LabelledCloud, xyz: Float[np.ndarray, "N 3"]) -> Float32[np.ndarray, "N 4"]:
+    """The cloud's points with new coordinates (float64 maths, stored float32), intensity kept."""
+    points = cloud.points.copy()
+    points[:, :3] = xyz
+    return points
+
+
+def flip_y(cloud: LabelledCloud) -> LabelledCloud:
+    """Mirror across the x axis: ``y -> -y``, ``yaw -> -yaw``."""
+    boxes = cloud.boxes.copy()
+    boxes[:, 1] = -boxes[:, 1]
+    boxes[:, 6] = wrap_angle(-boxes[:, 6])
+    xyz = cloud.points[:, :3] * np.array([1.0, -1.0, 1.0])
+    mirror = np.array([1.0, -1.0])
+    return replace(
+        cloud,
+        points=_with_xyz(cloud, xyz),
+        boxes=boxes,
+        **_map_polygons(cloud, lambda polygon: polygon * mirror),
+    )
+
+
+def rotate_z(cloud: LabelledCloud, angle: float) -> LabelledCloud:
+    """Rotate everything about the LiDAR's z axis by ``angle`` radians (counter-clockwise)."""
+    cos, sin = math.cos(angle), math.sin(angle)
+    rotation = np.array([[cos, -sin], [sin, cos]])
+    xyz = cloud.points[:, :3].astype(np.float64)
+    xyz[:, :2] = xyz[:, :2] @ rotation.T
+    return replace(
+        cloud,
+        points=_with_xyz(cloud, xyz),
+        boxes=rotate_boxes_z(cloud.boxes, angle),
+        **_map_polygons(cloud, lambda polygon: polygon @ rotation.T),
+    )
+
+
+def scale(cloud: LabelledCloud, factor: float) -> LabelledCloud:
+    """Scale every coordinate and size about the LiDAR's origin by ``factor``."""
+    boxes = cloud.boxes.copy()
+    boxes[:, :6] *= factor
+    xyz = cloud.points[:, :3].astype(np.float64) * factor
+    return replace(
+        cloud,
+        points=_with_xyz(cloud, xyz),
+        boxes=boxes,
+        **_map_polygons(cloud, lambda polygon: polygon * factor),
+    )
+
+
+def translate(cloud: LabelledCloud, offset: Float[np.ndarray, " 3"]) -> LabelledCloud:
+    """Shift everything by ``offset`` metres ``(x, y, z)``."""
+    boxes = cloud.boxes.copy()
+    boxes[:, :3] += offset
+    xyz = cloud.points[:, :3].astype(np.float64) + offset
+    return replace(
+        cloud,
+        points=_with_xyz(cloud, xyz),
+        boxes=boxes,
+        **_map_polygons(cloud, lambda polygon: polygon + offset[:2]),
+    )
+
+
+def drop_points(cloud: LabelledCloud, fraction: float, rng: np.random.Generator) -> LabelledCloud:
+    """Drop each point independently with probability ``fraction`` (labels stay, masks too)."""
+    return select_points(cloud, rng.random(len(cloud.points)) >= fraction)
+
+
+def jitter(cloud: LabelledCloud, std: float, rng: np.random.Generator) -> LabelledCloud:
+    """Add Gaussian noise of ``std`` metres to each point's x, y, z (boxes and polygons stay)."""
+    noise = rng.normal(0.0, std, (len(cloud.points), 3))
+    return replace(cloud, points=_with_xyz(cloud, cloud.points[:, :3] + noise))
+
+
+def augment(cloud: LabelledCloud, cfg: AugmentConfig, rng: np.random.Generator) -> LabelledCloud:
+    """The configured random augmentation of one training cloud (gt sampling is separate).
+
+    Every parameter is drawn whether or not its step is on, so that switching one step leaves
+    the others' draws unchanged; a step at its identity parameter is skipped, which keeps the
+    identity exact (a zero rotation would still re-wrap the yaws).
+    """
+    if not cfg.enabled:
+        return cloud
+    flip = bool(rng.random() < 0.5) and cfg.flip_y
+    angle = math.radians(rng.uniform(-cfg.rotation_deg, cfg.rotation_deg))
+    factor = rng.uniform(*cfg.scale)
+    offset = rng.normal(0.0, 1.0, 3) * np.asarray(cfg.translation_std)
+    if flip:
+        cloud = flip_y(cloud)
+    if angle != 0.0:
+        cloud = rotate_z(cloud, angle)
+    if factor != 1.0:
+        cloud = scale(cloud, factor)
+    if np.any(offset != 0.0):
+        cloud = translate(cloud, offset)
+    if cfg.point_dropout > 0.0:
+        cloud = drop_points(cloud, cfg.point_dropout, rng)
+    if cfg.jitter_std > 0.0:
+        cloud = jitter(cloud, cfg.jitter_std, rng)
+    return cloud

@@ -1,0 +1,174 @@
+"""Run a model over a split and score it with every metric that fits the data's layout (§4.2).
+
+``predict_split`` runs the network and the real post-processing (§3.5) frame by frame and keeps
+ground truth and predictions as `FrameRecord`s; ``score_split`` turns them into the paper's numbers:
+BEV mask AP / AP50 / AP70 and mIoU always, and on KITTI-layout data (label files and calibrations
+on disk) the official KITTI BEV and 3D AP of class Car at 0.7 overlap (R40, moderate), with the
+vehicle predictions written as Car and box heights taken from the points under each footprint.
+"""
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+import torch
+from torch import nn
+
+from cowin.data.collate import TrainBatch
+from cowin.data.dataset import gt_record
+from cowin.eval.prediction_files import FrameRecord
+from cowin.geometry import BevGrid
+from cowin.inference.heights import boxes_with_heights
+from cowin.inference.postprocess import PostprocessConfig, postprocess
+
+if TYPE_CHECKING:  # the experiment config imports the whole model: only for the annotation
+    from cowin.experiment import ExperimentConfig
+
+
+@dataclass
+class SplitPredictions:
+    """Ground truth and predictions of a split, frame by frame, plus one frame for pictures."""
+
+    gt: list[FrameRecord] = field(default_factory=list)
+    pred: list[FrameRecord] = field(default_factory=list)
+    occupied: list[np.ndarray] = field(default_factory=list)  # (Y, X) cells with points, 1st frame
+
+
+def autocast(device: torch.device, precision: str) -> torch.autocast:
+    """bf16 autocast on CPU or GPU when asked; a disabled context otherwise."""
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
+
+def occupancy(points: np.ndarray, grid: BevGrid) -> np.ndarray:
+    """``(Y, X)`` cells holding at least one point."""
+    cells = grid.cell_of(points[:, :2])
+    cells = cells[grid.inside(cells)]
+    occupied = np.zeros(grid.shape, dtype=bool)
+    occupied[cells[:, 0], cells[:, 1]] = True
+    return occupied
+
+
+@torch.no_grad()
+def predict_split(
+    model: nn.Module,
+    batches: Iterable[TrainBatch],
+    grid: BevGrid,
+    post: PostprocessConfig,
+    z_range: tuple[float, float],
+    *,
+    device: torch.device,
+    precision: str = "fp32",
+) -> SplitPredictions:
+    """Predict every batch (eval mode) and post-process each frame with ``post``."""
+    was_training = model.training
+    model.eval()
+    result = SplitPredictions()
+    for batch in batches:
+        with autocast(device, precision):
+            preds = model(batch.points.to(device))
+        for b, sample in enumerate(batch.samples):
+            detections = postprocess(
+                preds.class_logits[b], preds.mask_logits[b], grid, **vars(post)
+            )
+            gt = gt_record(sample)
+            record = detections.to_record(sample.frame_id, gt.class_names)
+            points = sample.points.numpy()
+            boxes = boxes_with_heights(detections.boxes, points, z_range)
+            result.gt.append(gt)
+            result.pred.append(FrameRecord(**{**vars(record), "boxes": boxes}))
+            if not result.occupied:
+                result.occupied.append(occupancy(points, grid))
+    model.train(was_training)
+    return result
+
+
+def mask_scores(split: SplitPredictions) -> dict[str, float]:
+    """BEV mask AP (COCO, maxDets 1000) and mIoU of the split, in percent."""
+    from cowin.eval.masks import mask_ap, mask_miou
+
+    ap = mask_ap(split.gt, split.pred).overall
+    miou = mask_miou(split.gt, split.pred)
+    return {
+        "mask_ap": 100.0 * ap.ap,
+        "mask_ap50": 100.0 * ap.ap50,
+        "mask_ap70": 100.0 * ap.ap70,
+        "miou": 100.0 * miou.miou,
+        "iou_vehicle": 100.0 * miou.iou_vehicle,
+        "num_gt": float(ap.num_gt),
+        "num_pred": float(ap.num_pred),
+    }
+
+
+def kitti_scores(split: SplitPredictions, root: Path) -> dict[str, float]:
+    """Official KITTI Car AP (R40, 0.7) in BEV and 3D against ``root/training`` label files."""
+    from cowin.data.calib import KittiCalib
+    from cowin.data.kitti_label import lidar_box_to_kitti_object
+    from cowin.eval.kitti import KittiAnnos, evaluate_kitti, load_annos
+
+    frame_ids = [record.frame_id for record in split.pred]
+    gt = load_annos(root / "training" / "label_2", frame_ids)
+    dt = []
+    for record in split.pred:
+        calib = KittiCalib.from_file(root / "training" / "calib" / f"{record.frame_id}.txt")
+        objects = [
+            lidar_box_to_kitti_object(box, calib, "Car", score=float(score))
+            for box, score in zip(record.boxes, record.scores, strict=True)
+        ]
+        dt.append(KittiAnnos.from_objects(objects))
+    result = evaluate_kitti(gt, dt, ("Car",), metrics=("bev", "3d"))
+    return {
+        f"kitti_{metric}_ap70_{level}": result.ap("Car", metric, level)
+        for metric in ("bev", "3d")
+        for level in ("easy", "moderate", "hard")
+    }
+
+
+def score_split(split: SplitPredictions, kitti_root: Path | None = None) -> dict[str, float]:
+    """Every metric that fits: the mask metrics, plus KITTI AP when ``kitti_root`` is given."""
+    scores = mask_scores(split)
+    if kitti_root is not None:
+        scores |= kitti_scores(split, kitti_root)
+    return scores
+
+
+def evaluate_on_split(
+    model: nn.Module,
+    cfg: "ExperimentConfig",
+    split: str,
+    device: torch.device,
+) -> dict:
+    """Predict ``split`` of ``cfg.data`` (never augmented) and score it (`cowin evaluate`)."""
+    from torch.utils.data import DataLoader, Subset
+
+    from cowin.data.collate import collate
+    from cowin.data.dataset import build_dataset
+    from cowin.model import bev_grid
+
+    grid = bev_grid(cfg.model)
+    dataset = build_dataset(
+        cfg.data,
+        cfg.targets,
+        cfg.augment,
+        cfg.model.grid.roi,
+        grid,
+        split,
+        seed=cfg.train.seed,
+        augmented=False,
+    )
+    if cfg.data.val_frames:
+        dataset = Subset(dataset, range(min(cfg.data.val_frames, len(dataset))))
+    loader = DataLoader(dataset, batch_size=cfg.train.batch_size, collate_fn=collate)
+    predictions = predict_split(
+        model.to(device),
+        loader,
+        grid,
+        cfg.postprocess,
+        cfg.model.grid.z_range,
+        device=device,
+        precision=cfg.train.precision,
+    )
+    kitti_root = Path(cfg.data.root) if cfg.data.format == "kitti" else None
+    metrics = score_split(predictions, kitti_root) if predictions.gt else {}
+    return {"split": split, "frames": len(predictions.gt), "metrics": metrics}

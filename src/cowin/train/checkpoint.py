@@ -1,0 +1,134 @@
+"""Training checkpoints: written atomically, read with ``torch.load(weights_only=True)``.
+
+A checkpoint holds the model, optimizer and scheduler states, the RNG states, the step and the
+resolved config (plain YAML-ready data), so ``--resume`` continues exactly. It is written to a
+temporary file in the same folder, flushed to disk and renamed over the old one: a process killed
+mid-write leaves the previous checkpoint intact. `export_weights` writes the weights-only file that
+ships with a model (no optimizer state).
+"""
+
+import os
+import pickle
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from cowin.errors import DataFormatError
+
+FORMAT = "cowin-checkpoint/1"
+WEIGHTS_FORMAT = "cowin-weights/1"
+
+
+def atomic_save(payload: dict[str, Any], path: Path) -> None:
+    """``torch.save`` to a temporary sibling, fsync, then rename over ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    for stale in path.parent.glob(f".{path.name}.*.tmp"):  # left by a writer that was killed
+        stale.unlink(missing_ok=True)
+    handle, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            torch.save(payload, stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    _fsync_folder(path.parent)
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make the rename itself durable (POSIX); harmless where folders cannot be opened."""
+    try:
+        descriptor = os.open(folder, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(descriptor)
+    except OSError:
+        pass
+    finally:
+        os.close(descriptor)
+
+
+def rng_state() -> dict[str, Any]:
+    """Torch's CPU (and CUDA) generator states: the only global RNGs training draws from."""
+    state: dict[str, Any] = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def load_checkpoint(path: str | Path, *, resumable: bool = True) -> dict[str, Any]:
+    """Read a checkpoint safely (no pickled code runs); every failure is one line naming it.
+
+    ``resumable=False`` also accepts a weights-only file (`export_weights`).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise DataFormatError(path, "checkpoint not found")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else "unsafe content"
+        raise DataFormatError(path, f"refused: not a plain-data checkpoint ({first})") from None
+    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as err:
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise DataFormatError(path, f"damaged or truncated checkpoint ({reason})") from None
+    if not isinstance(payload, dict) or payload.get("format") not in (FORMAT, WEIGHTS_FORMAT):
+        raise DataFormatError(path, f"not a Co-Win checkpoint (no format {FORMAT!r})")
+    if resumable and payload["format"] != FORMAT:
+        raise DataFormatError(path, "holds weights only (no optimizer state): cannot resume")
+    for key in ("config", "model"):
+        if not isinstance(payload.get(key), dict):
+            raise DataFormatError(path, f"checkpoint has no {key!r} section")
+    return payload
+
+
+def export_weights(checkpoint: dict[str, Any], path: Path, card: dict[str, Any]) -> None:
+    """The shippable file: model weights (fp32), config and a model card; no optimizer state."""
+    weights = {"format": WEIGHTS_FORMAT, "config": checkpoint["config"], "card": card}
+    weights["model"] = {
+        k: v.float() if v.is_floating_point() else v for k, v in checkpoint["model"].items()
+    }
+    weights["step"] = checkpoint["step"]
+    atomic_save(weights, path)
+
+
+def config_of(payload: dict[str, Any], path: Path, overrides: list[str] = ()) -> Any:  # type: ignore[assignment]
+    """The checkpoint's `ExperimentConfig`, with ``key=value`` overrides (e.g. thresholds)."""
+    from cowin.config import apply_overrides, build_dataclass
+    from cowin.errors import ConfigError
+    from cowin.experiment import ExperimentConfig
+
+    try:
+        return build_dataclass(
+            ExperimentConfig, apply_overrides(payload["config"], list(overrides))
+        )
+    except ConfigError as err:
+        raise DataFormatError(path, f"its config does not fit this version: {err}") from None
+
+
+def model_from_checkpoint(payload: dict[str, Any], cfg: Any, path: Path) -> torch.nn.Module:
+    """Build the model of ``cfg`` and load the checkpoint's weights (a mismatch: one line)."""
+    from cowin.model import build_model
+
+    model = build_model(cfg.model)
+    missing, unexpected = model.load_state_dict(payload["model"], strict=False)
+    if missing or unexpected:
+        names = [*missing, *unexpected][:3]
+        raise DataFormatError(
+            path,
+            f"weights do not fit the model of its config ({len(missing)} missing, "
+            f"{len(unexpected)} unexpected, e.g. {', '.join(names)})",
+        )
+    return model

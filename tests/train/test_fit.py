@@ -1,0 +1,100 @@
+"""The trainer end to end on the tiny config and the streamed synthetic world."""
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+
+from cowin.experiment import ExperimentConfig, load_experiment
+from cowin.train.trainer import fit
+
+REPO = Path(__file__).resolve().parents[2]
+# A 12.8 m x 12.8 m window at 0.4 m cells (32 x 32) ahead of the sensor: the tiny model, with
+# the parked and passing vehicles of the synthetic streets inside it.
+SMALL_WORLD = [
+    "model.grid.x_range=[0.0, 12.8]",
+    "model.grid.y_range=[-6.4, 6.4]",
+    "model.grid.cell_size=0.4",
+    "data.format=synthetic",
+    "data.synthetic.train_scenes=8",
+    "data.synthetic.val_scenes=2",
+    "train.batch_size=1",
+    "train.warmup_steps=2",
+    "train.log_every=1",
+    "train.val_every=0",
+    "train.checkpoint_every=0",
+    "train.threads=1",
+    "loss.num_points=256",
+    "loss.match_points=256",
+]
+
+
+def small_config(*extra: str) -> ExperimentConfig:
+    return load_experiment(REPO / "configs" / "tiny.yaml", [*SMALL_WORLD, *extra])
+
+
+def train_losses(run: Path) -> dict[int, dict[str, float]]:
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    return {row["step"]: row for row in rows if row["kind"] == "train"}
+
+
+def test_resume_continues_exactly(tmp_path: Path) -> None:
+    cfg = small_config("train.steps=6")
+    fit(cfg, tmp_path / "whole", progress=False)
+    first = fit(cfg, tmp_path / "parts", progress=False, stop_after=3)
+    assert first.stopped_by_budget and first.state.step == 3
+    second = fit(cfg, tmp_path / "parts", resume=True, progress=False)
+    assert second.state.step == 6 and not second.stopped_by_budget
+    whole, parts = train_losses(tmp_path / "whole"), train_losses(tmp_path / "parts")
+    assert sorted(whole) == sorted(parts) == [1, 2, 3, 4, 5, 6]
+    loss_names = [k for k in whole[1] if k.startswith("loss")]
+    assert "loss_ce" in loss_names and "loss_dice_0" in loss_names
+    for step in range(1, 7):
+        for name in loss_names:
+            assert parts[step][name] == whole[step][name], (step, name)
+    a = torch.load(tmp_path / "whole" / "last.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "parts" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_run_writes_logs_summary_and_best(tmp_path: Path) -> None:
+    cfg = small_config("train.steps=2", "train.val_every=1")
+    result = fit(cfg, tmp_path, progress=False)
+    assert result.state.step == 2 and "mask_ap50" in result.final_metrics
+    names = {p.name for p in tmp_path.iterdir()}
+    assert {"config.yaml", "last.pt", "best.pt", "metrics.jsonl", "summary.json"} <= names
+    assert any((tmp_path / "tensorboard").glob("events.out.tfevents.*"))
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["step"] == 2 and summary["seed"] == 0 and summary["machine"]["cpu"]
+    kinds = [
+        json.loads(line)["kind"] for line in (tmp_path / "metrics.jsonl").read_text().splitlines()
+    ]
+    assert kinds.count("val") == 2  # after step 1 (val_every) and at the end
+
+
+def test_non_finite_steps_are_skipped_and_counted(tmp_path: Path) -> None:
+    cfg = small_config("train.steps=2", "train.lr=1.0e+30", "train.clip_grad_norm=0.0")
+    with pytest.MonkeyPatch.context() as patch:
+        from cowin.losses import criterion as module
+
+        original = module.SetCriterion.forward
+
+        def poisoned(self, preds, targets, **kwargs):
+            terms = original(self, preds, targets, **kwargs)
+            return {**terms, "loss_ce": terms["loss_ce"] * float("nan")}
+
+        patch.setattr(module.SetCriterion, "forward", poisoned)
+        result = fit(cfg, tmp_path, progress=False)
+    assert result.state.skipped_steps == 2 and result.state.step == 2
+    from cowin.model import build_model
+
+    torch.manual_seed(cfg.train.seed)  # the trainer's initial weights: no step may change them
+    initial = build_model(cfg.model).state_dict()
+    after = torch.load(tmp_path / "last.pt", weights_only=True)["model"]
+    changed = [
+        k
+        for k in initial
+        if "running" not in k and "num_batches" not in k and not torch.equal(initial[k], after[k])
+    ]
+    assert changed == []
