@@ -1,14 +1,14 @@
 """CPU latency and peak memory of Co-Win and of the PointPillars + ResNet-50 baseline (issue 4).
 
-One real-sized scan (KITTI ``000008.bin`` when the genuine samples are present, else a synthetic
-120k-point ring pattern), batch 1, ``torch.set_num_threads(2)``, eval mode, no grad. For each
-precision (fp32, bf16 autocast), one child process times both models, interleaved round by round
-(so that both see the same load): in each of ``--repeats`` rounds, each component (encoder,
-backbone, pixel decoder, whole decoder, fed with the previous stage's real output) and the whole
-model once, after a warm-up; the best round counts, not the median, because the 2-core machine is
-shared and other load only ever adds time (the load average is printed). Peak memory comes from a
-separate child per model and precision that runs one forward (``ru_maxrss``: the Python + torch
-import included).
+One real-sized scan (KITTI ``000008.bin`` from ``$COWIN_REAL_DATA`` or ``../shared/data/real`` when
+the genuine samples are present, else a synthetic 120k-point ring pattern), batch 1,
+``torch.set_num_threads(2)``, eval mode, no grad. For each precision (fp32, bf16 autocast), one
+child process times both models, interleaved round by round (so that both see the same load): in
+each of ``--repeats`` rounds, each component (encoder, backbone, pixel decoder, whole decoder, fed
+with the previous stage's real output) and the whole model once, after a warm-up; the best round
+counts, not the median, because the 2-core machine is shared and other load only ever adds time (the
+load average is printed). Peak memory comes from a separate child per model and precision that runs
+one forward (``ru_maxrss``: the Python + torch import included).
 
     python benchmarks/bench_model.py [--config configs/kitti.yaml] [--repeats 3] [--no-bf16]
 
@@ -26,7 +26,9 @@ import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-SCAN = REPO.parent / "shared" / "data" / "real" / "kitti" / "training" / "velodyne" / "000008.bin"
+# The genuine samples: $COWIN_REAL_DATA, as the tests read them, else ../shared/data/real.
+REAL = Path(os.environ.get("COWIN_REAL_DATA") or REPO.parent / "shared" / "data" / "real")
+SCAN = REAL / "kitti" / "training" / "velodyne" / "000008.bin"
 BASELINE = ["model.encoder=pillars", "model.backbone=resnet50", "model.decoder.use_ggit=false"]
 
 
@@ -138,6 +140,8 @@ def measure_memory(config: str, overrides: list[str], bf16: bool) -> dict:
 
 def run_child(args: list[str]) -> dict:
     cmd = [sys.executable, __file__, "--child", *args]
+    # a child runs for minutes on a loaded machine: say what runs (stderr, the table is stdout)
+    print(f"[{time.strftime('%H:%M:%S')}] running: {' '.join(args)}", file=sys.stderr, flush=True)
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if done.returncode:
         raise SystemExit(f"child run failed:\n{done.stderr}")

@@ -48,3 +48,35 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             item.add_marker(pytest.mark.data)
         if "gpu" in item.keywords and not torch.cuda.is_available():
             item.add_marker(no_cuda)
+
+
+# configs/tiny.yaml on a 12.8 m x 12.8 m window at 0.4 m cells (32 x 32), fast settings: the
+# checkpoint of the inference, predict and demo tests.
+TINY_CHECKPOINT_OVERRIDES = [
+    "model.grid.x_range=[0.0, 12.8]",
+    "model.grid.y_range=[-6.4, 6.4]",
+    "model.grid.cell_size=0.4",
+    "data.format=synthetic",
+    "data.synthetic.train_scenes=4",
+    "data.synthetic.val_scenes=1",
+    "train.steps=2",
+    "train.batch_size=1",
+    "train.warmup_steps=1",
+    "train.val_every=0",
+    "train.checkpoint_every=0",
+    "train.threads=1",
+    "loss.num_points=256",
+    "loss.match_points=256",
+]
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A checkpoint of the tiny model after two training steps (about 5 s, once per session)."""
+    from cowin.experiment import load_experiment
+    from cowin.train.trainer import fit
+
+    cfg = load_experiment(REPO_ROOT / "configs" / "tiny.yaml", TINY_CHECKPOINT_OVERRIDES)
+    run = tmp_path_factory.mktemp("tiny-run")
+    fit(cfg, run, device="cpu", progress=False)
+    return run / "last.pt"

@@ -8,17 +8,64 @@ A config class whose keys moved elsewhere lists them in a ``moved_keys: ClassVar
 (old key -> what replaced it), so an old file fails with the new key's name, not a bare "unknown".
 """
 
+import contextlib
 import dataclasses
 import types
 import typing
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TypeVar, get_args, get_origin, get_type_hints
 
 import yaml
 
-from cowin.errors import ConfigError
+from cowin.errors import ConfigError, DataFormatError
+from cowin.files import MAX_CONFIG_BYTES, read_text
 
 T = TypeVar("T")
+_MAX_DEPTH = 32  # nesting of YAML collections; our configs use 3
+_MAX_INT = 2**63 - 1  # what torch and numpy can hold; larger ints overflow inside them
+
+
+class _Refused(yaml.YAMLError):
+    """A YAML construct configs do not need and a hostile file could abuse."""
+
+
+class _ConfigLoader(yaml.SafeLoader):
+    """``SafeLoader`` without aliases and with bounded nesting.
+
+    A recursive alias (``a: &x [*x]``) builds a cyclic list that every walk over the config
+    would follow forever, and aliases of aliases multiply the work of a walk exponentially
+    ("billion laughs"); 10,000 nested ``[`` overflow the recursive composer. Configs need
+    neither, so both are refused before any node is built.
+    """
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            raise _Refused("aliases (*name) are not supported in configs")
+        self._depth += 1
+        try:
+            if self._depth > _MAX_DEPTH:
+                raise _Refused(f"nested deeper than {_MAX_DEPTH} levels")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+
+
+def parse_yaml(text: str) -> Any:
+    """YAML text -> plain data, through `_ConfigLoader`; errors are `yaml.YAMLError`."""
+    loader = _ConfigLoader(text)
+    try:
+        return loader.get_single_data()
+    finally:
+        loader.dispose()
+
+
+def _yaml_problem(err: yaml.YAMLError) -> str:
+    return str(err) if isinstance(err, _Refused) else f"not valid YAML ({type(err).__name__})"
 
 
 def _float_text_hint(value: Any) -> str:
@@ -80,6 +127,8 @@ def _convert(value: Any, annotation: Any, where: str) -> Any:
     if annotation is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        if abs(value) > _MAX_INT:
+            raise ConfigError(f"{where}: {value} is out of range (|value| < 2^63)")
         return value
     if annotation is bool:
         if not isinstance(value, bool):
@@ -140,12 +189,14 @@ def _merge(base: dict[str, Any], override: dict[str, Any]) -> dict[str, Any]:
 
 def _read_mapping(path: Path) -> dict[str, Any]:
     """One YAML file whose top level is a mapping; every failure is a `ConfigError` naming it."""
-    if not path.is_file():
-        raise ConfigError(f"{path}: config file not found")
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
-    except (yaml.YAMLError, UnicodeDecodeError) as err:
-        raise ConfigError(f"{path}: not valid YAML ({err.__class__.__name__})") from None
+        text = read_text(path, "config file", MAX_CONFIG_BYTES)
+    except DataFormatError as err:  # not found, unreadable, too large: a config problem here
+        raise ConfigError(str(err)) from None
+    try:
+        data = parse_yaml(text) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: {_yaml_problem(err)}") from None
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: the top level must be a mapping")
     _check_keys(path, data)
@@ -193,16 +244,33 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
             node[part] = dict(child)
             node = node[part]
         try:
-            node[parts[-1]] = yaml.safe_load(raw)
+            node[parts[-1]] = parse_yaml(raw)
         except yaml.YAMLError as err:
-            raise ConfigError(f"override {item!r}: not valid YAML ({type(err).__name__})") from None
+            raise ConfigError(f"override {item!r}: {_yaml_problem(err)}") from None
     return out
+
+
+@contextlib.contextmanager
+def naming_file(path: str | Path | None) -> Iterator[None]:
+    """Prefix a `ConfigError` raised inside with the config file's name (once).
+
+    Building the dataclasses knows only dotted keys (``model.spcn.embed_dim``); the user needs
+    to know which file holds them.
+    """
+    try:
+        yield
+    except ConfigError as err:
+        message = str(err)
+        if path is None or message.startswith(str(path)):
+            raise
+        raise ConfigError(f"{path}: {message}") from None
 
 
 def load(cls: type[T], path: str | Path | None = None, overrides: list[str] = ()) -> T:  # type: ignore[assignment]
     """Defaults of ``cls``, then the YAML file's overrides, then the dotted overrides."""
     data = read_yaml(path) if path is not None else {}
-    return build_dataclass(cls, apply_overrides(data, list(overrides)))
+    with naming_file(path):
+        return build_dataclass(cls, apply_overrides(data, list(overrides)))
 
 
 def to_plain(config: Any) -> Any:

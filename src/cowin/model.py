@@ -27,6 +27,7 @@ from cowin.encoder.pillars import PillarsConfig, PointPillarsEncoder
 from cowin.errors import ConfigError, CowinError
 from cowin.geometry import BevGrid, GridConfig
 from cowin.structures import PointBatch, Predictions
+from cowin.validate import check_allocation
 
 BACKBONE_STRIDES = (2, 4, 8, 16)  # both backbones' F1..F4
 
@@ -61,10 +62,47 @@ def bev_grid(cfg: ModelConfig) -> BevGrid:
     return cfg.grid.bev
 
 
+def _bev_widths(cfg: ModelConfig) -> dict[str, int]:
+    """Channels of the tensors that live at (up to) the full BEV resolution, by config key."""
+    return {
+        "model.afn.channels": cfg.afn.channels,
+        "model.afn.voxel_channels": cfg.afn.voxel_channels,
+        "model.afn.plane_channels": cfg.afn.plane_channels,
+        "model.pillars.out_channels": cfg.pillars.out_channels,
+        "model.spcn.embed_dim": 4 * cfg.spcn.embed_dim,  # the stage-1 MLP at Y/2 x X/2
+        "model.resnet50.width": 4 * cfg.resnet50.width,
+        "model.decoder.pixel_dim": cfg.decoder.pixel_dim,
+        "model.decoder.mask_dim": cfg.decoder.mask_dim,
+        "model.decoder.num_queries": cfg.decoder.num_queries,  # the dense masks (Q, Y, X)
+    }
+
+
+def check_model_size(cfg: ModelConfig) -> None:
+    """Estimate the largest activation and the weights before building anything (fp32, B = 1).
+
+    A config asking for a million channels or queries would otherwise fail deep inside torch or
+    run for minutes; the estimate names the key. Upper bounds: the widest BEV tensor at full
+    resolution, and every layer as wide as the widest one.
+    """
+    Y, X = cfg.bev_shape
+    widths = [8 * cfg.spcn.embed_dim, 32 * cfg.resnet50.width, cfg.decoder.hidden_dim,
+              cfg.decoder.ffn_dim, cfg.decoder.pixel_ffn_dim, cfg.afn.ggit_hidden,
+              cfg.afn.ggit_dim, cfg.decoder.num_queries]  # fmt: skip
+    layers = sum(cfg.spcn.depths) + sum(cfg.resnet50.depths) + cfg.decoder.layers
+    layers += cfg.decoder.pixel_layers
+    try:
+        for key, width in _bev_widths(cfg).items():
+            check_allocation(f"{key}: a BEV tensor", (width, Y, X), 4)
+        check_allocation("the model's weights (an upper bound)", (max(widths),) * 2 + (layers,), 4)
+    except CowinError as err:
+        raise ConfigError(str(err)) from None
+
+
 def check_model_config(cfg: ModelConfig) -> None:
     """Raise `ConfigError` for any impossible combination, before anything is built."""
     if cfg.num_classes < 1:
         raise ConfigError(f"model.num_classes must be >= 1, got {cfg.num_classes}")
+    check_model_size(cfg)
     if cfg.encoder == "afn":
         voxel_grid(cfg.afn, cfg.grid)  # the height bins tile the ROI's z range
     Y, X = cfg.bev_shape

@@ -110,17 +110,15 @@ def test_dataset_root_split_and_classes(real_data, tmp_path):
 
 
 def test_missing_prediction_file_means_no_detections(real_data, tmp_path):
-    # 000008 holds Cars; without its file they become false negatives, no error
+    # 000008 holds Cars; without its file it is refused, or with --allow-missing its Cars
+    # become false negatives
     preds = scored_copy(labels(real_data), tmp_path / "preds", skip=("000008",))
-    result = evaluate(
-        "--gt-root",
-        str(real_data / "kitti" / "training"),
-        "--pred-dir",
-        str(preds),
-        "--classes",
-        "Car",
-        "--json",
-    )
+    args = ["--gt-root", str(real_data / "kitti" / "training"), "--pred-dir", str(preds)]
+    refused = evaluate(*args, "--classes", "Car")
+    assert refused.exit_code == 2
+    assert "1 of 7 frames have no prediction file" in refused.stderr
+    assert "--allow-missing" in refused.stderr
+    result = evaluate(*args, "--classes", "Car", "--json", "--allow-missing")
     assert result.exit_code == 0, result.output
     everything = valid_counts(labels(real_data), "Car")
     without = valid_counts(labels(real_data), "Car", [f"{i:06d}" for i in range(6)])

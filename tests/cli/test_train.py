@@ -57,6 +57,19 @@ def test_train_then_evaluate_then_extend(tmp_path: Path) -> None:
     assert report["step"] == 3 and report["frames"] == 2 and report["split"] == "val"
     assert {"mask_ap", "mask_ap50", "mask_ap70", "miou"} <= set(report["metrics"])
 
+    kitti = tmp_path / "kitti"  # the same checkpoint on generated KITTI-layout files
+    made = invoke("generate", "--format", "kitti", "--out", str(kitti), "--scenes", "2",
+                  "--seed", "3")
+    assert made.exit_code == 0, made.output
+    scored = invoke("evaluate", "checkpoint", "--checkpoint", str(run / "last.pt"),
+                    "--data", str(kitti), "--json")
+    assert scored.exit_code == 0, scored.output
+    report = json.loads(scored.stdout)
+    assert report["frames"] == 1  # ImageSets/val.txt: the second scene
+    assert {"mask_ap50", "kitti_bev_ap70_moderate", "kitti_3d_ap70_moderate"} <= set(
+        report["metrics"]
+    )
+
     again = invoke("train", "--config", TINY, "--data", "synthetic", "--out", str(run), *FAST)
     assert again.exit_code == 2 and "not empty" in again.output and "--resume" in again.output
 

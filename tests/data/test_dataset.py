@@ -107,6 +107,11 @@ def test_each_scan_of_a_scene_is_cast_once(monkeypatch: pytest.MonkeyPatch) -> N
     assert len(clone) == 6 and int(clone[5].points[0, 0]) == 12
     with pytest.raises(IndexError):
         frames[6]
+    calls.clear()  # with a cache of 2 scenes, both are cast once, then read from memory
+    cached = SyntheticFrames(5, 2, 3, TINY, cache_scenes=2)
+    values = [int(cached[i].points[0, 0]) for i in (0, 1, 2, 3, 4, 5, 0, 4, 2)]
+    assert values == [0, 1, 2, 10, 11, 12, 0, 11, 2]
+    assert calls == [scene_0, 0, 1, 2, scene_1, 0, 1, 2]
 
 
 def test_build_synthetic_splits_use_distinct_seeds() -> None:

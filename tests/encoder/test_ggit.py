@@ -85,6 +85,21 @@ def test_density_peak_is_found_where_the_points_are() -> None:
     assert peaks[3:].tolist() == [0.0, 0.0, 0.0]  # no second peak
 
 
+def test_tied_density_peaks_come_in_index_order() -> None:
+    # three equal piles: ties are ordered by their flat block index (row-major), on every device
+    # and in the ONNX graph (whose TopK defines ties so); torch.topk leaves that order open
+    roi = Roi(x_range=(0.0, 16.0), y_range=(0.0, 16.0), z_range=(-1.0, 1.0))
+    piles = [
+        torch.tensor([[x, y, 0.0, 0.5]]).repeat(20, 1)
+        for x, y in ((12.1, 4.1), (2.1, 12.1), (6.1, 4.1))
+    ]
+    voxels = voxelize(PointBatch.from_list([torch.cat(piles)]), roi, (0.5, 0.5, 0.5))
+    peaks = cluster_features(voxels, grid=2, peaks=3)[0, 4:].view(3, 3)
+    # blocks of 2 m: (row 2, col 3), (row 2, col 6), (row 6, col 1) in increasing flat index
+    assert peaks[:, 1].tolist() == pytest.approx([3.5 / 8, 6.5 / 8, 1.5 / 8])
+    assert peaks[:, 2].tolist() == pytest.approx([2.5 / 8, 2.5 / 8, 6.5 / 8])
+
+
 def test_ggit_generator_shape_and_empty_sample(rng: np.random.Generator) -> None:
     gen = GgitGenerator(roi=ROI, tokens=4, dim=8, hidden=16, cluster_grid=2, density_peaks=3,
                         ground_cell=2.0, ground_iterations=2, ground_threshold=0.2)  # fmt: skip

@@ -6,32 +6,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from cowin.experiment import ExperimentConfig, load_experiment
 from cowin.train.trainer import fit
-
-REPO = Path(__file__).resolve().parents[2]
-# A 12.8 m x 12.8 m window at 0.4 m cells (32 x 32) ahead of the sensor: the tiny model, with
-# the parked and passing vehicles of the synthetic streets inside it.
-SMALL_WORLD = [
-    "model.grid.x_range=[0.0, 12.8]",
-    "model.grid.y_range=[-6.4, 6.4]",
-    "model.grid.cell_size=0.4",
-    "data.format=synthetic",
-    "data.synthetic.train_scenes=8",
-    "data.synthetic.val_scenes=2",
-    "train.batch_size=1",
-    "train.warmup_steps=2",
-    "train.log_every=1",
-    "train.val_every=0",
-    "train.checkpoint_every=0",
-    "train.threads=1",
-    "loss.num_points=256",
-    "loss.match_points=256",
-]
-
-
-def small_config(*extra: str) -> ExperimentConfig:
-    return load_experiment(REPO / "configs" / "tiny.yaml", [*SMALL_WORLD, *extra])
 
 
 def train_losses(run: Path) -> dict[int, dict[str, float]]:
@@ -39,7 +14,7 @@ def train_losses(run: Path) -> dict[int, dict[str, float]]:
     return {row["step"]: row for row in rows if row["kind"] == "train"}
 
 
-def test_resume_continues_exactly(tmp_path: Path) -> None:
+def test_resume_continues_exactly(tmp_path: Path, small_config) -> None:
     cfg = small_config("train.steps=6")
     fit(cfg, tmp_path / "whole", progress=False)
     first = fit(cfg, tmp_path / "parts", progress=False, stop_after=3)
@@ -58,7 +33,7 @@ def test_resume_continues_exactly(tmp_path: Path) -> None:
     assert all(torch.equal(a[k], b[k]) for k in a)
 
 
-def test_run_writes_logs_summary_and_best(tmp_path: Path) -> None:
+def test_run_writes_logs_summary_and_best(tmp_path: Path, small_config) -> None:
     cfg = small_config("train.steps=2", "train.val_every=1")
     result = fit(cfg, tmp_path, progress=False)
     assert result.state.step == 2 and "mask_ap50" in result.final_metrics
@@ -73,7 +48,7 @@ def test_run_writes_logs_summary_and_best(tmp_path: Path) -> None:
     assert kinds.count("val") == 2  # after step 1 (val_every) and at the end
 
 
-def test_non_finite_steps_are_skipped_and_counted(tmp_path: Path) -> None:
+def test_non_finite_steps_are_skipped_and_counted(tmp_path: Path, small_config) -> None:
     cfg = small_config("train.steps=2", "train.lr=1.0e+30", "train.clip_grad_norm=0.0")
     with pytest.MonkeyPatch.context() as patch:
         from cowin.losses import criterion as module

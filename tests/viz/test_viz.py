@@ -1,5 +1,6 @@
 """The BEV picture and the per-instance summary of ``cowin inspect`` (hand-computed cases)."""
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -7,7 +8,14 @@ import pytest
 from PIL import Image
 
 from cowin.data.frame import Frame, Instance
-from cowin.viz.bev import COMPLETE_COLOUR, OBSERVED_COLOUR, BevView, height_colours, render_bev
+from cowin.viz.bev import (
+    COMPLETE_COLOUR,
+    DATASET_ROIS,
+    BevView,
+    bev_figure,
+    height_colours,
+    render_bev,
+)
 from cowin.viz.summary import instance_mask_cells, summarize_frame
 
 
@@ -59,35 +67,77 @@ def test_summary_fields() -> None:
     }
 
 
-def test_picture_distinguishes_complete_and_observed(tmp_path: Path) -> None:
+def _pixels(figure) -> np.ndarray:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(figure)
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3]
+
+
+def _colour_at(figure, pixels: np.ndarray, x: float, y: float) -> np.ndarray:
+    col, row = figure.axes[0].transData.transform((x, y))  # display: origin at the bottom
+    return pixels[pixels.shape[0] - 1 - round(row), round(col)].astype(int)
+
+
+def _scene() -> Frame:
     points = np.array([[-5.0, -5.0, -2.5, 0.0], [-5.0, 5.0, 1.5, 0.0]], dtype=np.float32)
-    complete = rectangle(1.0, 1.0, 5.0, 3.0)
-    observed = rectangle(1.0, -4.0, 5.0, -2.0)
-    frame = Frame(
-        frame_id="0",
-        points=points,
-        instances=(
-            instance("complete", complete),
-            instance("observed", observed),
-        ),
+    truth = instance("complete", rectangle(1.0, 1.0, 5.0, 3.0))
+    observed = instance("observed", rectangle(1.0, -4.0, 5.0, -2.0))
+    prediction = dataclasses.replace(
+        instance("complete", rectangle(-8.0, -8.0, -4.0, -6.0)), score=0.9
     )
-    view = BevView(x_range=(-10.0, 10.0), y_range=(-10.0, 10.0), metres_per_pixel=0.1)
-    render_bev(frame, tmp_path / "bev.png", view=view)
-    pixels = np.asarray(Image.open(tmp_path / "bev.png").convert("RGB"))
-    assert pixels.shape == (200, 200, 3)
+    return Frame(frame_id="7", points=points, instances=(truth, observed, prediction))
 
-    def colour_at(x: float, y: float) -> tuple[int, ...]:
-        col, row = view.to_pixels(np.array([[x, y]]))[0]
-        return tuple(int(v) for v in pixels[int(row), int(col)])
 
-    # +y is up: y = 3 (top edge of the complete box) is row 70, y = -2 is row 120.
-    along_top = [colour_at(x, 3.0) for x in np.arange(1.5, 4.6, 0.1)]
-    assert all(c == COMPLETE_COLOUR for c in along_top)  # solid
-    along_observed = [colour_at(x, -2.0) == OBSERVED_COLOUR for x in np.arange(1.05, 5.0, 0.1)]
-    assert 0.3 < np.mean(along_observed) < 0.8  # dashed: dashes and gaps
-    # Height colours: the low point is drawn dark blue, the high one bright.
-    low, high = colour_at(-5.0, -5.0), colour_at(-5.0, 5.0)
-    assert low[2] > low[0] and sum(high) > sum(low) + 200
+def test_picture_tells_prediction_from_truth(tmp_path: Path) -> None:
+    view = BevView(x_range=(-10.0, 10.0), y_range=(-10.0, 10.0))
+    figure = bev_figure(_scene(), view, roi=DATASET_ROIS["kitti"])
+    pixels = _pixels(figure)
+    # ground truth is outlined (its edge orange, its inside the background) ...
+    edge = [_colour_at(figure, pixels, x, 3.0) for x in np.arange(1.5, 4.6, 0.25)]
+    assert all(np.abs(c - COMPLETE_COLOUR).max() < 40 for c in edge)
+    assert _colour_at(figure, pixels, 2.0, 1.5).max() < 40  # dark: not filled
+    # ... a prediction is filled with its colour
+    inside = _colour_at(figure, pixels, -6.0, -6.6)
+    assert inside[2] > 100 and inside[2] > inside[0] + 80  # blue fill over the dark background
+
+
+def test_picture_labels_numbers_and_legend(tmp_path: Path) -> None:
+    ax = bev_figure(_scene(), BevView(x_range=(-10.0, 10.0), y_range=(-10.0, 10.0))).axes[0]
+    texts = {t.get_text() for t in ax.texts}
+    assert {"[0]", "[1]", "0.90"} <= texts  # the listing's numbers, the prediction's score
+    assert "[2]" not in texts  # predictions are not ground-truth instances
+    legend = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert legend == [
+        "ground truth: complete footprint",
+        "ground truth: observed footprint",
+        "prediction (filled), score",
+    ]
+    assert ax.get_xlabel() == "x (m, forward)" and ax.get_ylabel() == "y (m, left)"
+
+
+def test_kitti_legend_has_no_observed_footprints(tmp_path: Path) -> None:
+    frame = Frame(frame_id="0", points=np.zeros((1, 4), dtype=np.float32),
+                  instances=(instance("complete", rectangle(1.0, 1.0, 5.0, 3.0)),))  # fmt: skip
+    path = tmp_path / "bev.png"
+    view = render_bev(frame, path, roi=DATASET_ROIS["kitti"])
+    with Image.open(path) as image:
+        assert image.size[0] <= 1400  # legible at its normal size, never 2,000+ px
+    ax = bev_figure(frame, view, roi=DATASET_ROIS["kitti"]).axes[0]
+    assert [t.get_text() for t in ax.get_legend().get_texts()] == [
+        "ground truth: complete footprint",
+        "model ROI",
+    ]
+
+
+def test_dataset_rois_are_the_configs() -> None:
+    from cowin.experiment import load_experiment
+
+    root = Path(__file__).resolve().parents[2] / "configs"
+    for name, window in DATASET_ROIS.items():
+        grid = load_experiment(root / f"{name}.yaml").model.grid
+        assert (grid.x_range, grid.y_range) == (window.x_range, window.y_range)
 
 
 def test_height_colours_ramp_ends() -> None:

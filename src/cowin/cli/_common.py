@@ -1,10 +1,20 @@
-"""What every command shares: user errors become one line on stderr and exit code 2."""
+"""What every command shares: user errors become one line on stderr and exit code 2.
+
+`user_errors` does it for a `CowinError` raised by a command; `CowinGroup` (the app's command
+class) for typer's own usage errors (a bad choice, a value out of range, a missing option),
+which typer would otherwise draw as a multi-line box, and prints every warning as one
+``warning: <message>`` line instead of Python's two lines pointing at our source.
+"""
 
 import functools
+import sys
+import warnings
 from collections.abc import Callable
-from typing import ParamSpec, TypeVar
+from typing import Any, ParamSpec, TypeVar
 
 import typer
+import typer.core
+from typer._click.exceptions import ClickException, NoArgsIsHelpError, UsageError  # typer's click
 
 from cowin.errors import CowinError
 
@@ -24,3 +34,46 @@ def user_errors(func: Callable[P, R]) -> Callable[P, R]:
             raise typer.Exit(code=2) from None
 
     return wrapper
+
+
+def note(message: str) -> None:
+    """A progress line on stderr, only for a person at a terminal (never in pipes or tests)."""
+    if sys.stderr.isatty():
+        typer.echo(message, err=True)
+
+
+def _show_warning(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+    """``warnings.showwarning`` as one line: the message names the file, not our source line."""
+    text = " ".join(str(message).split())
+    typer.echo(f"warning: {text}", err=True)
+
+
+class CowinGroup(typer.core.TyperGroup):
+    """The root command: usage errors in one line (exit 2) and one-line warnings."""
+
+    def main(self, *args: Any, standalone_mode: bool = True, **kwargs: Any) -> Any:
+        with warnings.catch_warnings():  # restores the display when the command returns
+            warnings.showwarning = _show_warning
+            try:
+                code = super().main(*args, standalone_mode=False, **kwargs)
+            except NoArgsIsHelpError as err:  # a bare ``cowin``: the help is the answer
+                if not standalone_mode:
+                    raise
+                err.show()
+                sys.exit(err.exit_code)
+            except ClickException as err:
+                if not standalone_mode:
+                    raise
+                hint = ""
+                if isinstance(err, UsageError) and err.ctx is not None:
+                    hint = f" (see '{err.ctx.command_path} --help')"
+                typer.echo(f"error: {' '.join(err.format_message().split())}{hint}", err=True)
+                sys.exit(err.exit_code)
+            except typer.Abort:
+                if not standalone_mode:
+                    raise
+                typer.echo("error: aborted", err=True)
+                sys.exit(1)
+        if standalone_mode:  # typer returns the exit code of a `typer.Exit` here
+            sys.exit(code if isinstance(code, int) else 0)
+        return code

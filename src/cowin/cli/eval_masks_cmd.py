@@ -1,7 +1,9 @@
 """``cowin evaluate masks``: COCO mask AP (AP50/AP70/mAP) and BEV mIoU over prediction files.
 
-Both folders hold one ``.npz`` per frame in the format of `cowin.eval.prediction_files`
-(``docs/prediction-format.md``); numbers are printed in percent.
+``--pred`` (e.g. ``cowin predict``'s ``OUT/frames``) and ``--gt`` hold one ``.npz`` per frame in
+the format of `cowin.eval.prediction_files`; ``--gt-format F --gt-root R --checkpoint C`` builds
+the ground truth from a dataset instead, on the checkpoint's (or ``--config``'s) BEV grid
+(``docs/prediction-format.md``). Numbers are printed in percent.
 """
 
 import json
@@ -12,6 +14,15 @@ from typing import Annotated
 import typer
 
 from cowin.cli._common import user_errors
+from cowin.cli._ground_truth import (
+    GtCheckpoint,
+    GtConfig,
+    GtDir,
+    GtFormat,
+    GtRoot,
+    GtSplit,
+    paired_frames,
+)
 
 
 def _percent(value: float) -> float | None:
@@ -49,15 +60,20 @@ def _table(report: dict) -> str:
 
 @user_errors
 def evaluate_masks(
-    gt: Annotated[Path, typer.Option("--gt", help="Folder of ground-truth frame files (.npz).")],
     pred: Annotated[Path, typer.Option("--pred", help="Folder of prediction frame files (.npz).")],
+    gt: GtDir = None,
+    gt_format: GtFormat = None,
+    gt_root: GtRoot = None,
+    split: GtSplit = "val",
+    config: GtConfig = None,
+    checkpoint: GtCheckpoint = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print every number as JSON.")] = False,
 ) -> None:
     """Score BEV instance masks: COCO mask AP (area 'all', maxDets 1/100/1000) and mIoU."""
     from cowin.eval.masks import mask_ap, mask_miou
-    from cowin.eval.prediction_files import pair_frames, require_masks
+    from cowin.eval.prediction_files import require_masks
 
-    gt_frames, pred_frames = pair_frames(gt, pred)
+    gt_frames, pred_frames = paired_frames(gt, pred, gt_format, gt_root, split, config, checkpoint)
     require_masks([*gt_frames, *pred_frames])
     ap, miou = mask_ap(gt_frames, pred_frames), mask_miou(gt_frames, pred_frames)
     report = {

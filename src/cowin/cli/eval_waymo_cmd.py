@@ -1,6 +1,8 @@
 """``cowin evaluate waymo``: Waymo mAP / mAPH at LEVEL_1 and LEVEL_2 over prediction files.
 
-Both folders hold one ``.npz`` per frame in the format of `cowin.eval.prediction_files`; the GT
+``--pred`` (e.g. ``cowin predict``'s ``OUT/frames``) and ``--gt`` hold one ``.npz`` per frame in
+the format of `cowin.eval.prediction_files`; ``--gt-format F --gt-root R --checkpoint C`` builds
+the ground truth from a dataset instead, on the checkpoint's (or ``--config``'s) BEV grid. GT
 files should carry ``num_points`` (and ``difficulty``) for the LEVEL rules. Numbers in percent.
 """
 
@@ -11,6 +13,15 @@ from typing import Annotated, Literal
 import typer
 
 from cowin.cli._common import user_errors
+from cowin.cli._ground_truth import (
+    GtCheckpoint,
+    GtConfig,
+    GtDir,
+    GtFormat,
+    GtRoot,
+    GtSplit,
+    paired_frames,
+)
 
 
 def _table(report: dict) -> str:
@@ -29,8 +40,13 @@ def _table(report: dict) -> str:
 
 @user_errors
 def evaluate_waymo(
-    gt: Annotated[Path, typer.Option("--gt", help="Folder of ground-truth frame files (.npz).")],
     pred: Annotated[Path, typer.Option("--pred", help="Folder of prediction frame files (.npz).")],
+    gt: GtDir = None,
+    gt_format: GtFormat = None,
+    gt_root: GtRoot = None,
+    split: GtSplit = "val",
+    config: GtConfig = None,
+    checkpoint: GtCheckpoint = None,
     as_json: Annotated[bool, typer.Option("--json", help="Print every number as JSON.")] = False,
     mode: Annotated[
         Literal["bev", "3d"], typer.Option("--mode", help="bev: 2D rotated boxes; 3d: 7-DOF.")
@@ -39,12 +55,12 @@ def evaluate_waymo(
 ) -> None:
     """Score boxes with the Waymo detection metric (Hungarian matching, heading accuracy)."""
     from cowin.errors import CowinError
-    from cowin.eval.prediction_files import pair_frames, require_heights
+    from cowin.eval.prediction_files import require_heights
     from cowin.eval.waymo import waymo_metrics
 
     if not 0.0 < iou <= 1.0:  # e.g. --iou 70 would silently match nothing
         raise CowinError(f"--iou must lie in (0, 1], got {iou}")
-    gt_frames, pred_frames = pair_frames(gt, pred)
+    gt_frames, pred_frames = paired_frames(gt, pred, gt_format, gt_root, split, config, checkpoint)
     if mode == "3d":
         require_heights([*gt_frames, *pred_frames])
     results = waymo_metrics(gt_frames, pred_frames, mode=mode, iou_threshold=iou)

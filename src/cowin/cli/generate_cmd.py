@@ -58,4 +58,7 @@ def generate(
         written = generate_dataset(job, workers=workers)
     except OSError as err:  # disk full, a file where a layout folder should be, ...
         raise CowinError(f"{err.filename or out}: cannot write: {err.strerror or err}") from None
+    except KeyboardInterrupt:  # the workers are already stopped; say what is left behind
+        typer.echo(f"error: interrupted; {out} is incomplete (its marker says so)", err=True)
+        raise typer.Exit(code=130) from None
     typer.echo(f"wrote {written} scans to {out}")

@@ -66,7 +66,7 @@ def inspect(
     ] = 0.2,
 ) -> None:
     """Show what the loader reads from one frame: points, boxes, mask cells, points per box."""
-    from cowin.viz.bev import render_bev
+    from cowin.viz.bev import DATASET_ROIS, render_bev
     from cowin.viz.summary import summarize_frame
 
     if not math.isfinite(cell_size):
@@ -76,9 +76,10 @@ def inspect(
     if png is not None:
         try:
             png.parent.mkdir(parents=True, exist_ok=True)
-            render_bev(loaded, png)
+            render_bev(loaded, png, roi=DATASET_ROIS[format.value])
         except OSError as err:
             raise CowinError(f"{png}: cannot write the picture ({err.strerror or err})") from None
+        typer.echo(f"wrote {png}", err=True)  # stderr: --json keeps stdout one object
     if json_output:
         typer.echo(json.dumps(summary.to_json()))
     else:

@@ -17,7 +17,7 @@ from typing import Annotated, Any
 
 import typer
 
-from cowin.cli._common import user_errors
+from cowin.cli._common import note, user_errors
 
 PAPER_CLAIM = {"H": 200, "W": 200, "M": 10, "ratio": 400.0}  # §3.2: HW / M^2
 
@@ -160,10 +160,11 @@ def model_info(
     from cowin.experiment import load_experiment
     from cowin.model import check_model_config
 
-    if points < 1:
-        raise CowinError(f"--points must be >= 1, got {points}")
+    if not 1 <= points <= 10_000_000:  # a real scan has ~120k; 1e7 points is 160 MB already
+        raise CowinError(f"--points must lie in [1, 10000000], got {points}")
     cfg = load_experiment(config, overrides or []).model
     check_model_config(cfg)
+    note(f"building the model and counting FLOPs on a {points:,}-point scan (~15 s) ...")
     info = describe(cfg, points)
     if json_output:
         typer.echo(json.dumps(info, indent=2))

@@ -14,14 +14,20 @@ from cowin.cli._common import user_errors
 
 
 def data_overrides(data: str | None) -> list[str]:
-    """``--data synthetic`` or ``--data DIR`` as config overrides (applied before ``--set``)."""
+    """``--data synthetic`` or ``--data DIR`` as config overrides (applied before ``--set``).
+
+    A folder also resets ``data.format`` to ``auto`` (its own layout decides), so a checkpoint
+    trained on the synthetic stream is scored on the folder, not on the stream again;
+    ``--set data.format=...`` after it still wins.
+    """
     if data is None:
         return []
     if data == "synthetic":
         return ["data.format=synthetic", "data.root=''"]
     import yaml
 
-    return [f"data.root={yaml.safe_dump(str(Path(data)), default_style=chr(39)).strip()}"]
+    root = yaml.safe_dump(str(Path(data)), default_style=chr(39)).strip()
+    return ["data.format=auto", f"data.root={root}"]
 
 
 def resolve_config(
@@ -29,7 +35,7 @@ def resolve_config(
 ):
     """The run's config: the YAML file (or, resuming without one, the run's own), then --data,
     then --set."""
-    from cowin.config import apply_overrides, build_dataclass, read_yaml, to_plain
+    from cowin.config import apply_overrides, build_dataclass, naming_file, read_yaml, to_plain
     from cowin.errors import CowinError
     from cowin.experiment import ExperimentConfig
     from cowin.train.run_dir import read_run_config
@@ -37,9 +43,10 @@ def resolve_config(
     if config is None and not resume:
         raise CowinError("--config is required (it may be left out only with --resume)")
     base = read_yaml(config) if config is not None else to_plain(read_run_config(out))
-    return build_dataclass(
-        ExperimentConfig, apply_overrides(base, data_overrides(data) + overrides)
-    )
+    with naming_file(config):  # errors name the YAML file, not only the dotted key
+        return build_dataclass(
+            ExperimentConfig, apply_overrides(base, data_overrides(data) + overrides)
+        )
 
 
 @user_errors

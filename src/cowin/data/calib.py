@@ -11,6 +11,8 @@ import numpy as np
 from jaxtyping import Float
 
 from cowin.errors import DataFormatError
+from cowin.files import read_text
+from cowin.validate import check_projection, check_rigid
 
 _SHAPES: dict[str, tuple[int, int]] = {
     "P0": (3, 4),
@@ -71,16 +73,16 @@ class KittiCalib:
     @classmethod
     def from_file(cls, path: str | Path) -> "KittiCalib":
         path = Path(path)
-        if not path.is_file():
-            raise DataFormatError(path, "calibration file not found")
         matrices: dict[str, np.ndarray] = {}
-        for number, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
+        for number, line in enumerate(read_text(path, "calibration file").splitlines(), start=1):
             if not line.strip():
                 continue
             key, sep, values = line.partition(":")
             key = key.strip()
             if not sep or key not in _SHAPES:
                 raise DataFormatError(path, f"line {number}: unknown calibration entry {key!r}")
+            if key in matrices:  # which of the two would a reader use? neither, say so
+                raise DataFormatError(path, f"line {number}: {key} appears twice")
             try:
                 numbers = np.array([float(v) for v in values.split()])
             except ValueError:
@@ -95,6 +97,10 @@ class KittiCalib:
         missing = [key for key in _REQUIRED if key not in matrices]
         if missing:
             raise DataFormatError(path, f"missing calibration entries {', '.join(missing)}")
+        # Every later use inverts or projects with these: a singular one must fail here.
+        check_projection(path, "P2", matrices["P2"])
+        check_rigid(path, "R0_rect", matrices["R0_rect"])
+        check_rigid(path, "Tr_velo_to_cam", matrices["Tr_velo_to_cam"])
         extra = {k: v for k, v in matrices.items() if k not in _REQUIRED}
         return cls(
             P2=matrices["P2"],

@@ -37,6 +37,7 @@ from jaxtyping import Bool, Float, Int
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError, cKDTree
+from tqdm import tqdm
 
 from cowin.data.semantickitti_io import group_rows, read_scan, transform_points, vehicle_keys
 from cowin.geometry import bev_corners, convex_hull, min_area_rect
@@ -234,7 +235,9 @@ def build_completion(
     """Stream the labelled scans of a sequence once and aggregate every static key (§2.8)."""
     states: dict[int, _KeyState] = {}
     observations: list[tuple[int, int, int, float]] = []  # (key, scan index, points, area)
-    for s, scan_id in enumerate(scan_ids):
+    # A first aggregation takes ~1 s per 50 scans; say so on a terminal (disable=None: only there).
+    scans = tqdm(scan_ids, desc=f"aggregating {seq_dir.name}", unit="scan", disable=None)
+    for s, scan_id in enumerate(scans):
         points, labels = read_scan(seq_dir, scan_id)
         assert labels is not None  # read_scan(labelled=True) always returns labels
         keys, moving = vehicle_keys(labels)

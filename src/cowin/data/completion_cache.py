@@ -9,11 +9,13 @@ selects a new file. Writes are atomic (temporary file in the same folder, then `
 reads are validated, and a corrupt or mismatching file is rebuilt with a warning.
 """
 
+import contextlib
 import dataclasses
 import hashlib
 import json
 import os
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,6 +23,7 @@ import numpy as np
 
 from cowin.data.completion import CompletionConfig, SequenceCompletion, build_completion
 from cowin.data.semantickitti_io import (
+    VEHICLE_NAMES,
     key_name,
     scan_ids,
     sequence_dir,
@@ -28,8 +31,10 @@ from cowin.data.semantickitti_io import (
 )
 from cowin.errors import warn_data
 from cowin.geometry import polygon_area
+from cowin.validate import MAX_COORDINATE_M
 
 CACHE_VERSION = 1
+_STALE_S = 600.0  # a temporary older than this belongs to a writer that was killed
 _ARRAYS = (
     "version",
     "signature",
@@ -100,9 +105,22 @@ def _to_arrays(completion: SequenceCompletion, signature: str) -> dict[str, np.n
     }
 
 
+def _clear_stale(path: Path) -> None:
+    """Remove temporaries of ``path`` left by killed writers (older than `_STALE_S`).
+
+    Younger ones may belong to a writer still running (another process on the same sequence).
+    """
+    now = time.time()
+    for stale in path.parent.glob(f"{path.stem}*.tmp"):
+        with contextlib.suppress(OSError):  # gone already, or not ours to remove
+            if now - stale.stat().st_mtime > _STALE_S:
+                stale.unlink()
+
+
 def write_cache(path: Path, completion: SequenceCompletion, signature: str) -> None:
     """Write atomically: a temporary file in the target folder, then ``os.replace``."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    _clear_stale(path)
     fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=path.stem, suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as handle:
@@ -114,6 +132,28 @@ def write_cache(path: Path, completion: SequenceCompletion, signature: str) -> N
     except BaseException:
         Path(tmp_name).unlink(missing_ok=True)
         raise
+
+
+def _check_content(arrays: dict[str, np.ndarray]) -> None:
+    """The values themselves, after the signature matched: a file with the right signature can
+    still hold garbage (a damaged disk, a bug of an older writer, a hand edit)."""
+    numeric = ("keys", "num_points", "obs_object", "obs_scan", "obs_points")
+    if any(arrays[name].dtype.kind not in "iu" for name in numeric):
+        raise ValueError("integer arrays of another type")
+    has = arrays["has_footprint"].astype(bool)
+    vertices, z_ranges = arrays["fp_vertices"], arrays["z_ranges"]
+    if vertices.ndim != 2 or vertices.shape[1] != 2 or vertices.dtype.kind != "f":
+        raise ValueError("footprint vertices are not (V, 2) numbers")
+    with np.errstate(invalid="ignore"):  # NaN compares False: caught as out of range
+        if not (np.abs(vertices) <= MAX_COORDINATE_M).all():
+            raise ValueError("footprint vertices are not finite or out of range")
+        if not (np.abs(z_ranges[has]) <= MAX_COORDINATE_M).all():
+            raise ValueError("z ranges of footprints are not finite or out of range")
+        if not (arrays["obs_area"] >= 0).all() or not np.isfinite(arrays["obs_area"]).all():
+            raise ValueError("observed areas are not finite and >= 0")
+    keys = arrays["keys"].astype(np.int64)
+    if len(keys) and not (np.isin(keys >> 16, list(VEHICLE_NAMES)) & ((keys & 0xFFFF) > 0)).all():
+        raise ValueError("unknown class ids or instance 0 in the keys")
 
 
 def _from_arrays(arrays: dict[str, np.ndarray]) -> SequenceCompletion:
@@ -136,6 +176,7 @@ def _from_arrays(arrays: dict[str, np.ndarray]) -> SequenceCompletion:
         raise ValueError("observation object index out of range")
     if len(obs[1]) and (obs[1].min() < 0 or obs[1].max() >= len(arrays["scan_ids"])):
         raise ValueError("observation scan index out of range")
+    _check_content(arrays)
     polygons = iter(np.split(vertices, offsets[1:-1]))
     return SequenceCompletion(
         scan_ids=tuple(str(s) for s in arrays["scan_ids"]),

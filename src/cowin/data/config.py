@@ -37,8 +37,13 @@ class SyntheticDataConfig:
     train_scenes: int = 100_000  # distinct training scenes (an epoch walks them once)
     val_scenes: int = 50
     scans_per_scene: int = 1  # consecutive scans of one scene (10 Hz)
+    # scenes whose scans each process keeps in memory (least recently used out): repeated
+    # validation and small overfitting sets are cast once (~2 MB a 120k-point scan)
+    cache_scenes: int = 64
 
     def __post_init__(self) -> None:
+        if self.cache_scenes < 0:
+            raise ConfigError(f"data.synthetic.cache_scenes must be >= 0, got {self.cache_scenes}")
         if self.seed == SYNTHETIC_VAL_SEED:
             raise ConfigError(
                 f"data.synthetic.seed {self.seed} is reserved for the validation scenes"

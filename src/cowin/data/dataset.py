@@ -20,6 +20,7 @@ epoch, index), whatever the worker or the order, so resuming and DDP see the sam
 iteration starts, unless ``persistent_workers``). Validation is never augmented.
 """
 
+from collections import OrderedDict
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Literal, Protocol, runtime_checkable
@@ -88,22 +89,30 @@ def scene_split(scenes: list[str], split: str) -> list[str]:
 class SyntheticFrames:
     """The synthetic world's scans, streamed: scan ``i % S`` of scene ``i // S`` of ``seed``.
 
-    Each process (DataLoader worker) keeps the current scene's stream and scans, so walking a
-    scene's scans in order casts each scan once; another scene restarts the stream.
+    Each process (DataLoader worker) keeps the current scene's stream, and the scans of up to
+    ``cache_scenes`` scenes (least recently used out), so walking a scene's scans in order casts
+    each scan once, and a scene seen again (validation, a small training set) is not cast again.
     """
 
     def __init__(
-        self, seed: int, scenes: int, scans_per_scene: int, config: SynthConfig | None = None
+        self,
+        seed: int,
+        scenes: int,
+        scans_per_scene: int,
+        config: SynthConfig | None = None,
+        *,
+        cache_scenes: int = 0,
     ) -> None:
         self.seed, self.scenes, self.scans_per_scene = seed, scenes, scans_per_scene
         self.config = config or SynthConfig()
+        self.cache_scenes = cache_scenes
+        self._scans: OrderedDict[int, list[Frame]] = OrderedDict()
         self._scene: int | None = None
-        self._scans: list[Frame] = []
         self._stream: Iterator[SyntheticScan] = iter(())
 
     def __getstate__(self) -> dict[str, object]:
         # A generator does not pickle (spawned workers): each worker starts its own stream.
-        return {**self.__dict__, "_scene": None, "_scans": [], "_stream": iter(())}
+        return {**self.__dict__, "_scene": None, "_scans": OrderedDict(), "_stream": iter(())}
 
     def __len__(self) -> int:
         return self.scenes * self.scans_per_scene
@@ -112,14 +121,18 @@ class SyntheticFrames:
         if not 0 <= index < len(self):
             raise IndexError(f"scan {index} out of range for {len(self)} synthetic scans")
         scene, scan = divmod(index, self.scans_per_scene)
-        if scene != self._scene:
-            self._scene, self._scans = scene, []
+        scans = self._scans.setdefault(scene, [])
+        self._scans.move_to_end(scene)
+        if scan >= len(scans) and scene != self._scene:  # restart this scene's stream
+            self._scene, scans[:] = scene, []
             self._stream = generate_sequence(
                 self.seed, scene, self.scans_per_scene, self.config, sequence=f"{scene:06d}"
             )
-        while len(self._scans) <= scan:
-            self._scans.append(next(self._stream).frame)
-        return self._scans[scan]
+        while len(scans) <= scan:
+            scans.append(next(self._stream).frame)
+        while len(self._scans) > max(self.cache_scenes, 1):
+            self._scans.popitem(last=False)
+        return scans[scan]
 
 
 class SemanticKittiFrames:
@@ -223,6 +236,11 @@ def detect_format(root: str | Path) -> DataFormat:
     )
 
 
+def resolved_format(data: DataConfig) -> DataFormat:
+    """``data.format``, with ``auto`` resolved from the folder's layout."""
+    return detect_format(_root(data)) if data.format == "auto" else data.format
+
+
 class FrameDataset(Dataset[Sample]):
     """Samples of a frame source; with ``augment``, training samples (see the module docstring)."""
 
@@ -287,9 +305,12 @@ def _frame_source(fmt: DataFormat, data: DataConfig, split: Split) -> tuple[Fram
         synthetic = data.synthetic
         seed = synthetic.seed if split == "train" else SYNTHETIC_VAL_SEED
         scenes = synthetic.train_scenes if split == "train" else synthetic.val_scenes
-        return SyntheticFrames(seed, scenes, synthetic.scans_per_scene), False
+        frames = SyntheticFrames(
+            seed, scenes, synthetic.scans_per_scene, cache_scenes=synthetic.cache_scenes
+        )
+        return frames, False
     root = _root(data)
-    fmt = detect_format(root) if fmt == "auto" else fmt
+    fmt = resolved_format(data)
     if fmt == "kitti":
         return KittiDataset(root, name), True
     if fmt == "semantickitti":

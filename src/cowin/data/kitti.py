@@ -31,6 +31,7 @@ from cowin.data.kitti_label import (
 )
 from cowin.data.pointfile import read_bin_points, write_bin_points
 from cowin.errors import DataFormatError
+from cowin.files import exists, read_text, require_finished, write_atomic
 from cowin.geometry import bev_corners, point_indices_in_boxes
 
 __all__ = [
@@ -127,7 +128,7 @@ def _instances(
 
 def _read_labels(path: Path, split_dir: str) -> list[KittiObject]:
     # The test split ships no labels; everywhere else a missing label file is an error.
-    if split_dir == "testing" and not path.is_file():
+    if split_dir == "testing" and not exists(path):
         return []
     return read_label_file(path)
 
@@ -148,8 +149,9 @@ def load_kitti_frame(
         class_map: KITTI type -> our class name; None or absent drops the type.
         image_size: image_2 ``(width, height)`` for the field-of-view flags.
     """
+    require_finished(root)  # a folder `cowin generate` left unfinished is not a dataset
     paths = _frame_paths(Path(root), frame_id, split_dir)
-    if not paths["velodyne"].is_file():
+    if not exists(paths["velodyne"]):
         raise DataFormatError(paths["velodyne"], f"frame {frame_id!r} does not exist (no scan)")
     points = read_bin_points(paths["velodyne"])
     calib = KittiCalib.from_file(paths["calib"])
@@ -173,9 +175,22 @@ def load_kitti_frame(
 def read_image_set(root: str | Path, split: str) -> list[str]:
     """The frame ids listed in ``root/ImageSets/<split>.txt``."""
     path = Path(root) / "ImageSets" / f"{split}.txt"
-    if not path.is_file():
+    if not exists(path):
         raise DataFormatError(path, f"split file for {split!r} not found")
-    return [line.strip() for line in path.read_text(errors="replace").splitlines() if line.strip()]
+    return parse_split(path, read_text(path, "split file"))
+
+
+def parse_split(path: Path, text: str) -> list[str]:
+    """Frame ids of a split file, one per line; a frame listed twice would be scored twice."""
+    ids = [line.strip() for line in text.splitlines() if line.strip()]
+    seen: set[str] = set()
+    for number, frame_id in enumerate(ids, start=1):
+        if frame_id in seen:
+            raise DataFormatError(path, f"frame {frame_id!r} is listed twice (entry {number})")
+        if not frame_id.isprintable() or len(frame_id) > 64:
+            raise DataFormatError(path, f"entry {number} is not a frame id")
+        seen.add(frame_id)
+    return ids
 
 
 class KittiDataset:
@@ -227,13 +242,11 @@ def write_kitti_sample(
     paths = _frame_paths(Path(root), frame_id, split_dir)
     write_bin_points(paths["velodyne"], points)
     write_label_file(paths["label"], objects)
-    paths["calib"].parent.mkdir(parents=True, exist_ok=True)
-    paths["calib"].write_text(calib.to_text())
+    write_atomic(paths["calib"], calib.to_text())
 
 
 def write_image_sets(root: str | Path, splits: dict[str, list[str]]) -> None:
     """Write ``root/ImageSets/<name>.txt`` with one frame id per line for each split."""
     folder = Path(root) / "ImageSets"
-    folder.mkdir(parents=True, exist_ok=True)
     for name, ids in splits.items():
-        (folder / f"{name}.txt").write_text("".join(f"{frame_id}\n" for frame_id in ids))
+        write_atomic(folder / f"{name}.txt", "".join(f"{frame_id}\n" for frame_id in ids))

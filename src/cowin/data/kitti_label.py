@@ -17,7 +17,9 @@ from jaxtyping import Float
 
 from cowin.conventions import wrap_angle
 from cowin.data.calib import KittiCalib
-from cowin.errors import DataFormatError
+from cowin.errors import DataFormatError, warn_data
+from cowin.files import read_text, write_atomic
+from cowin.validate import MAX_COORDINATE_M, MAX_OBJECT_SIZE_M
 
 KITTI_TYPES: tuple[str, ...] = (
     "Car",
@@ -33,6 +35,39 @@ KITTI_TYPES: tuple[str, ...] = (
 DONT_CARE = "DontCare"
 KITTI_IMAGE_SIZE: tuple[int, int] = (1242, 375)  # (width, height) of most image_2 frames
 _MIN_DEPTH = 1e-3  # metres; corners behind the camera are pushed here before projecting
+_MAX_ANGLE = 10.0  # radians: DontCare rows use -10; anything beyond is not an angle
+_MAX_PIXEL = 1e5
+
+
+def _check_ranges(path: str | Path, where: str, kind: str, values: list[float]) -> None:
+    """Physical ranges of a row's numbers (after ``type``), so nothing downstream overflows.
+
+    DontCare rows carry the devkit's placeholders (-1 sizes, -1000 location, -10 angles), so
+    only objects need positive sizes. Result files may write -1 for truncated and occluded
+    (OpenPCDet does), which the evaluator ignores for detections.
+    """
+    truncated, occluded, alpha = values[0], values[1], values[2]
+    bbox, dims, location, rotation_y = values[3:7], values[7:10], values[10:13], values[13]
+    if not -1 <= truncated <= 1:
+        raise DataFormatError(path, f"{where}: truncated {truncated:g} is not in [-1, 1]")
+    if occluded not in (-1, 0, 1, 2, 3):
+        raise DataFormatError(
+            path, f"{where}: occluded must be an integer -1, 0, 1, 2 or 3, got {occluded:g}"
+        )
+    if max(abs(alpha), abs(rotation_y)) > _MAX_ANGLE:
+        raise DataFormatError(path, f"{where}: alpha or rotation_y is beyond +-{_MAX_ANGLE} rad")
+    if max(abs(v) for v in bbox) > _MAX_PIXEL:
+        raise DataFormatError(path, f"{where}: the 2D box lies beyond +-{_MAX_PIXEL:g} pixels")
+    if max(abs(v) for v in location) > MAX_COORDINATE_M:
+        raise DataFormatError(
+            path, f"{where}: location {location} is beyond +-{MAX_COORDINATE_M:g} m"
+        )
+    if kind != DONT_CARE and not all(0 < v <= MAX_OBJECT_SIZE_M for v in dims):
+        raise DataFormatError(
+            path, f"{where}: dimensions {dims} (h, w, l) must lie in (0, {MAX_OBJECT_SIZE_M:g}] m"
+        )
+    if kind == DONT_CARE and max(abs(v) for v in dims) > MAX_OBJECT_SIZE_M:
+        raise DataFormatError(path, f"{where}: dimensions {dims} are out of range")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -78,8 +113,7 @@ class KittiObject:
             raise DataFormatError(path, f"{where}: a numeric field is not a number") from None
         if not all(math.isfinite(value) for value in values):
             raise DataFormatError(path, f"{where}: a numeric field is NaN or infinite")
-        if values[1] != int(values[1]):
-            raise DataFormatError(path, f"{where}: occluded must be an integer, got {fields[2]}")
+        _check_ranges(path, where, fields[0], values)
         return cls(
             type=fields[0],
             truncated=values[0],
@@ -94,23 +128,27 @@ class KittiObject:
 
 
 def read_label_file(path: str | Path) -> list[KittiObject]:
-    """All objects of a ``label_2`` (or result) file; blank lines are skipped."""
+    """All objects of a ``label_2`` (or result) file; blank lines are skipped.
+
+    Scores outside [0, 1] are accepted with one warning per file, as the official evaluator
+    accepts any score (it only sorts them), but they usually mean logits were written.
+    """
     path = Path(path)
-    if not path.is_file():
-        raise DataFormatError(path, "label file not found")
-    lines = path.read_text(errors="replace").splitlines()  # bytes that are not UTF-8 fail below
-    return [
+    lines = read_text(path, "label file").splitlines()  # bytes that are not UTF-8 fail below
+    objects = [
         KittiObject.from_line(line, path, number)
         for number, line in enumerate(lines, start=1)
         if line.strip()
     ]
+    outside = sum(1 for obj in objects if obj.score is not None and not 0 <= obj.score <= 1)
+    if outside:
+        warn_data(f"{path}: {outside} score(s) outside [0, 1] (logits instead of probabilities?)")
+    return objects
 
 
 def write_label_file(path: str | Path, objects: list[KittiObject]) -> None:
-    """Write objects as a label (or, with scores, result) file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("".join(obj.to_line() + "\n" for obj in objects))
+    """Write objects as a label (or, with scores, result) file, atomically."""
+    write_atomic(path, "".join(obj.to_line() + "\n" for obj in objects))
 
 
 def kitti_objects_to_lidar_boxes(

@@ -6,6 +6,7 @@ import numpy as np
 from jaxtyping import Bool, Float32
 
 from cowin.errors import DataFormatError, warn_data
+from cowin.files import check_file, open_file, write_atomic
 
 POINT_BYTES = 16  # 4 float32 per point
 
@@ -28,22 +29,21 @@ def read_bin_points(
     that must stay aligned with a per-point label file and drop them together).
     """
     path = Path(path)
-    if not path.is_file():
-        raise DataFormatError(path, "point file not found")
-    size = path.stat().st_size
+    size = check_file(path, "point file")
     if size % POINT_BYTES:
         raise DataFormatError(
             path,
             f"size {size} bytes is not a multiple of {POINT_BYTES} (x, y, z, intensity float32)",
         )
-    points = np.fromfile(path, dtype="<f4").reshape(-1, 4)
+    if not size:  # no genuine scan is empty: say so rather than report 0 points silently
+        warn_data(f"{path}: empty point file (0 points)")
+    with open_file(path, "point file") as handle:
+        points = np.fromfile(handle, dtype="<f4").reshape(-1, 4)
     if drop_non_finite and not np.isfinite(points).all():  # the row filter costs ~3 ms per scan
         points = points[finite_rows(path, points)]
     return points.astype(np.float32, copy=False)
 
 
 def write_bin_points(path: str | Path, points: Float32[np.ndarray, "N 4"]) -> None:
-    """Write a ``.bin`` scan (little-endian float32, no header)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.ascontiguousarray(points, dtype="<f4").tofile(path)
+    """Write a ``.bin`` scan (little-endian float32, no header), atomically."""
+    write_atomic(path, np.ascontiguousarray(points, dtype="<f4").tobytes())

@@ -14,6 +14,8 @@ from jaxtyping import Bool, Float, Float32, Int, UInt32
 
 from cowin.data.pointfile import finite_rows, read_bin_points, write_bin_points
 from cowin.errors import DataFormatError
+from cowin.files import check_file, open_file, read_text, require_finished, write_atomic
+from cowin.validate import check_rigid
 
 # Official split (formats.md §2.6).
 SPLITS: dict[str, tuple[str, ...]] = {
@@ -41,21 +43,18 @@ CALIB_KEYS = ("P0", "P1", "P2", "P3", "Tr")
 def read_label_file(path: str | Path, num_points: int) -> UInt32[np.ndarray, " N"]:
     """Read a ``.label`` file; its length must equal the scan's point count."""
     path = Path(path)
-    if not path.is_file():
-        raise DataFormatError(path, "label file not found")
-    size = path.stat().st_size
+    size = check_file(path, "label file")
     if size % 4:
         raise DataFormatError(path, f"size {size} bytes is not a multiple of 4 (uint32 labels)")
     if size // 4 != num_points:
         raise DataFormatError(path, f"{size // 4} labels but the scan has {num_points} points")
-    return np.fromfile(path, dtype="<u4").astype(np.uint32, copy=False)
+    with open_file(path, "label file") as handle:
+        return np.fromfile(handle, dtype="<u4").astype(np.uint32, copy=False)
 
 
 def write_label_file(path: str | Path, labels: UInt32[np.ndarray, " N"]) -> None:
-    """Write a ``.label`` file (little-endian uint32, no header)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    np.ascontiguousarray(labels, dtype="<u4").tofile(path)
+    """Write a ``.label`` file (little-endian uint32, no header), atomically."""
+    write_atomic(path, np.ascontiguousarray(labels, dtype="<u4").tobytes())
 
 
 def _parse_row(path: Path, line_no: int, text: str) -> Float[np.ndarray, "4 4"]:
@@ -73,16 +72,14 @@ def _parse_row(path: Path, line_no: int, text: str) -> Float[np.ndarray, "4 4"]:
 
 
 def _read_text(path: Path, what: str) -> list[str]:
-    if not path.is_file():
-        raise DataFormatError(path, f"{what} file not found")
-    return path.read_text(encoding="utf-8", errors="replace").splitlines()
+    return read_text(path, f"{what} file").splitlines()
 
 
 def read_poses(path: str | Path) -> Float[np.ndarray, "S 4 4"]:
     """Read ``poses.txt``: one camera-0 pose per scan (12 row-major values), empty lines skipped."""
     path = Path(path)
     rows = [
-        _parse_row(path, n, line)
+        check_rigid(path, f"line {n}: pose", _parse_row(path, n, line))
         for n, line in enumerate(_read_text(path, "poses"), start=1)
         if line.strip()
     ]
@@ -92,7 +89,7 @@ def read_poses(path: str | Path) -> Float[np.ndarray, "S 4 4"]:
 def write_poses(path: str | Path, poses: Float[np.ndarray, "S 4 4"]) -> None:
     """Write ``poses.txt`` (the top 3x4 of each pose, 12 values a line)."""
     lines = [" ".join(f"{v:.12e}" for v in pose[:3, :4].ravel()) for pose in poses]
-    Path(path).write_text("".join(line + "\n" for line in lines), encoding="utf-8")
+    write_atomic(path, "".join(line + "\n" for line in lines))
 
 
 def read_calib(path: str | Path) -> dict[str, np.ndarray]:
@@ -105,9 +102,12 @@ def read_calib(path: str | Path) -> dict[str, np.ndarray]:
         key, sep, values = line.partition(":")
         if not sep:
             raise DataFormatError(path, f"line {n}: expected 'KEY: 12 values'")
+        if key.strip() in calib:
+            raise DataFormatError(path, f"line {n}: {key.strip()} appears twice")
         calib[key.strip()] = _parse_row(path, n, values)
     if "Tr" not in calib:
         raise DataFormatError(path, "no 'Tr' line (Velodyne -> camera 0)")
+    check_rigid(path, "Tr", calib["Tr"])  # inverted for every pose (formats.md §2.5)
     return calib
 
 
@@ -115,7 +115,7 @@ def write_calib(path: str | Path, calib: dict[str, np.ndarray]) -> None:
     """Write ``calib.txt`` in SemanticKITTI's order (``P0..P3``, ``Tr``, then any others)."""
     keys = [k for k in CALIB_KEYS if k in calib] + [k for k in calib if k not in CALIB_KEYS]
     lines = [f"{k}: " + " ".join(f"{v:.12e}" for v in calib[k][:3, :4].ravel()) for k in keys]
-    Path(path).write_text("".join(line + "\n" for line in lines), encoding="utf-8")
+    write_atomic(path, "".join(line + "\n" for line in lines))
 
 
 def lidar_poses(
@@ -134,6 +134,7 @@ def transform_points(
 
 def sequence_dir(root: str | Path, sequence: str) -> Path:
     """``root/sequences/<sequence>``; a missing folder is an error naming it."""
+    require_finished(root)  # a folder `cowin generate` left unfinished is not a dataset
     path = Path(root) / "sequences" / sequence
     if not path.is_dir():
         raise DataFormatError(path, "sequence folder not found")

@@ -23,7 +23,15 @@ from jaxtyping import Float, Float32, Int
 from cowin.data.frame import Frame, Instance
 from cowin.data.pointfile import finite_rows
 from cowin.errors import DataFormatError
+from cowin.files import check_file
 from cowin.geometry import bev_corners, points_in_boxes
+from cowin.validate import (
+    MAX_COORDINATE_M,
+    MAX_OBJECT_SIZE_M,
+    check_allocation,
+    check_magnitude,
+    check_rigid,
+)
 
 SEGMENT = "key.segment_context_name"
 TIMESTAMP = "key.frame_timestamp_micros"
@@ -51,22 +59,84 @@ def component_path(root: Path, component: str, context: str) -> Path:
     return root / component / f"{context}.parquet"
 
 
+_IMAGES = (LIDAR_RETURN.format(1), LIDAR_RETURN.format(2), POSE_RETURN1)  # values + shape each
+# The official v2 schema of every column read, by kind (the widths vary between releases and
+# writers, e.g. float32 or float64 matrices); columns in _NULLABLE may hold nulls.
+_KINDS: dict[str, str] = {
+    SEGMENT: "string", TIMESTAMP: "int", LASER: "int", OBJECT_ID: "string",
+    f"{CALIB}.extrinsic.transform": "list<float>", f"{CALIB}.beam_inclination.min": "float",
+    f"{CALIB}.beam_inclination.max": "float", f"{CALIB}.beam_inclination.values": "list<float>",
+    VEHICLE_POSE: "list<float>", f"{BOX}.type": "int", f"{BOX}.difficulty_level.detection": "int",
+    **{column: "float" for column in BOX_COLUMNS},
+    **{f"{image}.values": "list<float>" for image in _IMAGES},
+    **{f"{image}.shape": "list<int>" for image in _IMAGES},
+}  # fmt: skip
+_NULLABLE = {
+    f"{CALIB}.beam_inclination.values",  # uniform beams
+    f"{BOX}.difficulty_level.detection",  # unset
+    *(LIDAR_RETURN.format(k) + part for k in (1, 2) for part in (".values", ".shape")),
+}
+_READ_ERRORS = (pa.ArrowException, OSError, UnicodeDecodeError, ValueError, IndexError)
+
+
+def _kind(arrow_type: pa.DataType) -> str:
+    """The schema kind of an Arrow type: string, int, float, list<int>, list<float> or other."""
+    if pa.types.is_string(arrow_type) or pa.types.is_large_string(arrow_type):
+        return "string"
+    if pa.types.is_integer(arrow_type):
+        return "int"
+    if pa.types.is_floating(arrow_type):
+        return "float"
+    if pa.types.is_list(arrow_type) or pa.types.is_fixed_size_list(arrow_type):
+        inner = _kind(arrow_type.value_type)
+        return f"list<{inner}>" if inner in ("int", "float") else "other"
+    return "other"
+
+
+def _check_schema(path: Path, schema: pa.Schema, needed: list[str]) -> None:
+    """Every needed column is present with the official schema's kind (before any value is read)."""
+    for name in needed:
+        if name not in schema.names:
+            raise DataFormatError(path, f"missing column {name}")
+        found, expected = _kind(schema.field(name).type), _KINDS.get(name)
+        # a list of ints where floats are expected reads fine (numbers either way)
+        if (
+            expected is not None
+            and found != expected
+            and (found, expected)
+            != (
+                "list<int>",
+                "list<float>",
+            )
+        ):
+            raise DataFormatError(
+                path, f"column {name} is {schema.field(name).type}, the schema says {expected}"
+            )
+
+
+def _check_nulls(path: Path, table: pa.Table) -> None:
+    for name in table.column_names:
+        column = table[name]
+        if name not in _NULLABLE and column.null_count:
+            raise DataFormatError(path, f"column {name} holds {column.null_count} null value(s)")
+
+
 def read_component(path: Path, columns: list[str], filters: list | None = None) -> pa.Table:
-    """Read the named columns of one component file; every failure names the file."""
-    if not path.is_file():
-        raise DataFormatError(path, "component file not found")
+    """Read the named columns of one component file; every failure names the file.
+
+    The schema is checked against the official one first, so no value of a wrong type or a null
+    where the schema has none reaches the conversions below.
+    """
+    check_file(path, "component file")
+    needed = columns + [name for name, *_ in filters or []]  # the key columns filtered on, too
     try:
         schema = pq.read_schema(path)
-    except (pa.ArrowInvalid, OSError) as err:
+        _check_schema(path, schema, needed)
+        table = pq.read_table(path, columns=columns, filters=filters)
+    except _READ_ERRORS as err:  # a damaged footer or page: Arrow, OS, or a decoding error
         raise DataFormatError(path, f"not a readable Parquet file ({_first_line(err)})") from None
-    needed = columns + [name for name, *_ in filters or []]  # the key columns filtered on, too
-    missing = [name for name in needed if name not in schema.names]
-    if missing:
-        raise DataFormatError(path, f"missing column {missing[0]}")
-    try:
-        return pq.read_table(path, columns=columns, filters=filters)
-    except (pa.ArrowInvalid, OSError) as err:
-        raise DataFormatError(path, f"not a readable Parquet file ({_first_line(err)})") from None
+    _check_nulls(path, table)
+    return table
 
 
 def _first_line(err: Exception) -> str:
@@ -81,13 +151,20 @@ def _transform(values: object, path: Path, what: str) -> Float[np.ndarray, "4 4"
     )  # the test files store float32: cast, don't assert
     if matrix.size != 16:
         raise DataFormatError(path, f"{what} must hold 16 values, got {matrix.size}")
-    return matrix.reshape(4, 4)
+    return check_rigid(path, what, matrix.reshape(4, 4))
 
 
 def _image(values: object, shape: object, path: Path, what: str) -> Float32[np.ndarray, "H W C"]:
-    dims = tuple(int(d) for d in np.asarray(shape).ravel())
-    flat = np.asarray(values, dtype=np.float32)
-    if len(dims) != 3 or flat.size != int(np.prod(dims)):
+    try:
+        dims = tuple(int(d) for d in np.asarray(shape).ravel())
+    except (TypeError, ValueError):  # a null inside the list: the column's null count misses it
+        raise DataFormatError(path, f"{what} has a shape that is not three integers") from None
+    if len(dims) != 3 or min(dims) < 1 or dims[2] > 16:
+        raise DataFormatError(path, f"{what} has shape {dims}, expected (H, W, C) positive")
+    check_allocation(what, dims, 8, path)
+    with np.errstate(over="ignore"):  # float64 beyond float32's range becomes Inf, caught below
+        flat = np.asarray(values, dtype=np.float32)
+    if flat.size != int(np.prod(dims)):
         raise DataFormatError(path, f"{what} holds {flat.size} values but its shape is {dims}")
     return flat.reshape(dims)
 
@@ -132,6 +209,8 @@ def rotation_from_rpy(rpy: Float[np.ndarray, "N 3"]) -> Float[np.ndarray, "N 3 3
     )
 
 
+# NaN ranges are not returns; Inf ones give non-finite points that the loader drops with a warning.
+@np.errstate(over="ignore", invalid="ignore")
 def range_image_to_points(
     image: Float32[np.ndarray, "H W C"],
     calib: LaserCalibration,
@@ -155,6 +234,27 @@ def range_image_to_points(
         vehicle = world @ inverse[:3, :3].T + inverse[:3, 3]
     intensity = image[rows, cols, 1].astype(np.float64)
     return np.concatenate([vehicle, intensity[:, None]], axis=1).astype(np.float32)
+
+
+def _check_image(
+    path: Path,
+    what: str,
+    image: Float32[np.ndarray, "H W C"],
+    calib: LaserCalibration,
+    pixel_pose: Float32[np.ndarray, "_ _ _"] | None,
+) -> None:
+    """The range image agrees with its laser's beams and the TOP laser's pixel poses."""
+    height, width, channels = image.shape
+    if channels < 2:
+        raise DataFormatError(path, f"{what} has {channels} channel(s); range and intensity needed")
+    if calib.inclinations is not None and len(calib.inclinations) != height:
+        raise DataFormatError(
+            path, f"{what} has {height} rows but its laser {len(calib.inclinations)} beams"
+        )
+    if pixel_pose is not None:
+        if pixel_pose.shape != (height, width, 6):
+            raise DataFormatError(path, f"TOP pixel pose {pixel_pose.shape} does not fit {what}")
+        check_magnitude(path, "TOP pixel pose", pixel_pose, MAX_COORDINATE_M)
 
 
 @dataclass(frozen=True)
@@ -205,11 +305,14 @@ def read_calibrations(root: Path, context: str) -> dict[int, LaserCalibration]:
     out = {}
     for i, laser in enumerate(table[LASER]):
         values = table[columns[4]][i]
+        inclinations = None if values is None else np.asarray(values, dtype=np.float64)
+        bounds = [table[columns[2]][i], table[columns[3]][i]]
+        check_magnitude(path, "beam inclination", [*bounds, *(values or [])], np.pi / 2)
         out[int(laser)] = LaserCalibration(
             extrinsic=_transform(table[columns[1]][i], path, "extrinsic.transform"),
-            inclination_min=float(table[columns[2]][i]),
-            inclination_max=float(table[columns[3]][i]),
-            inclinations=None if values is None else np.asarray(values, dtype=np.float64),
+            inclination_min=float(bounds[0]),
+            inclination_max=float(bounds[1]),
+            inclinations=inclinations,
         )
     return out
 
@@ -268,6 +371,7 @@ def read_points(
                 continue
             image = _image(rows[column + ".values"][i], rows[column + ".shape"][i], path, column)
             pose = pixel_pose if laser == TOP else None
+            _check_image(path, column, image, calibs[laser], pose)
             cloud = range_image_to_points(image, calibs[laser], pose, frame_pose)
             clouds.append(cloud)
             lasers.append(np.full(len(cloud), laser, dtype=np.int64))
@@ -280,7 +384,11 @@ def read_boxes(root: Path, context: str, stamp: int) -> dict[str, list]:
     path = component_path(root, "lidar_box", context)
     columns = [OBJECT_ID, f"{BOX}.type", *BOX_COLUMNS, f"{BOX}.difficulty_level.detection"]
     table = read_component(path, columns, [(SEGMENT, "=", context), (TIMESTAMP, "=", stamp)])
-    return table.to_pydict()
+    boxes = table.to_pydict()
+    check_magnitude(path, "box centre", [boxes[c] for c in BOX_COLUMNS[:3]], MAX_COORDINATE_M)
+    check_magnitude(path, "box size", [boxes[c] for c in BOX_COLUMNS[3:6]], MAX_OBJECT_SIZE_M)
+    check_magnitude(path, "box heading", boxes[BOX_COLUMNS[6]], 10.0)
+    return boxes
 
 
 def load_waymo_frame(

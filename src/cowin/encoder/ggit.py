@@ -77,7 +77,10 @@ def cluster_features(voxels: Voxels, grid: int, peaks: int) -> Float[Tensor, "B 
     is_peak = (density == F.max_pool2d(density, 3, stride=1, padding=1)) & (density > 0)
     score = torch.where(is_peak, density, torch.zeros_like(density)).flatten(1)  # (B, Yp*Xp)
     K = min(peaks, score.shape[1])
-    values, flat = score.topk(K, dim=1)  # CPU topk: same input, same order
+    # the K largest, ties to the lower index: topk leaves the order of ties to the kernel
+    # (CPU, CUDA and ONNX Runtime differ), a stable sort defines it as ONNX's TopK does
+    values, flat = score.sort(dim=1, descending=True, stable=True)
+    values, flat = values[:, :K], flat[:, :K]
     Yp, Xp = density.shape[-2:]
     rows = torch.div(flat, Xp, rounding_mode="floor")
     x = (flat % Xp + 0.5).float() / Xp

@@ -45,6 +45,7 @@ from jaxtyping import Bool, Float, Int, Shaped
 
 from cowin.data.kitti_label import KittiObject, read_label_file
 from cowin.errors import CowinError, DataFormatError
+from cowin.files import exists, read_text
 from cowin.geometry import bev_intersection
 
 CLASS_NAMES: tuple[str, ...] = ("Car", "Pedestrian", "Cyclist", "Van", "Person_sitting", "Truck")
@@ -172,13 +173,13 @@ def load_annos(
     annos = []
     for frame_id in frame_ids:
         path = label_dir / f"{frame_id}.txt"
-        if predictions and not path.exists():
+        if predictions and not exists(path):  # a symlink loop exists: it fails to read below
             annos.append(KittiAnnos.empty())
             continue
         objects = read_label_file(path)
         if predictions and any(o.score is None for o in objects):
             index = next(i for i, o in enumerate(objects) if o.score is None)
-            lines = path.read_text(errors="replace").splitlines()  # as read_label_file
+            lines = read_text(path, "label file").splitlines()  # as read_label_file
             line = [n for n, text in enumerate(lines, 1) if text.strip()][index]
             raise DataFormatError(path, f"line {line}: a prediction needs a score (16th field)")
         annos.append(KittiAnnos.from_objects(objects))

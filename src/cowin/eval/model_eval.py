@@ -24,6 +24,7 @@ from cowin.inference.heights import boxes_with_heights
 from cowin.inference.postprocess import PostprocessConfig, postprocess
 
 if TYPE_CHECKING:  # the experiment config imports the whole model: only for the annotation
+    from cowin.data.config import DataConfig
     from cowin.experiment import ExperimentConfig
 
 
@@ -102,8 +103,13 @@ def mask_scores(split: SplitPredictions) -> dict[str, float]:
 
 
 def kitti_scores(split: SplitPredictions, root: Path) -> dict[str, float]:
-    """Official KITTI Car AP (R40, 0.7) in BEV and 3D against ``root/training`` label files."""
+    """Official KITTI Car AP (R40, 0.7) in BEV and 3D against ``root/training`` label files.
+
+    Only detections whose centre projects into image_2 are scored: KITTI labels nothing outside
+    the camera's view (OpenPCDet filters its predictions the same way).
+    """
     from cowin.data.calib import KittiCalib
+    from cowin.data.kitti import camera_fov_mask
     from cowin.data.kitti_label import lidar_box_to_kitti_object
     from cowin.eval.kitti import KittiAnnos, evaluate_kitti, load_annos
 
@@ -112,9 +118,10 @@ def kitti_scores(split: SplitPredictions, root: Path) -> dict[str, float]:
     dt = []
     for record in split.pred:
         calib = KittiCalib.from_file(root / "training" / "calib" / f"{record.frame_id}.txt")
+        in_view = camera_fov_mask(record.boxes[:, :3], calib)
         objects = [
             lidar_box_to_kitti_object(box, calib, "Car", score=float(score))
-            for box, score in zip(record.boxes, record.scores, strict=True)
+            for box, score in zip(record.boxes[in_view], record.scores[in_view], strict=True)
         ]
         dt.append(KittiAnnos.from_objects(objects))
     result = evaluate_kitti(gt, dt, ("Car",), metrics=("bev", "3d"))
@@ -169,6 +176,12 @@ def evaluate_on_split(
         device=device,
         precision=cfg.train.precision,
     )
-    kitti_root = Path(cfg.data.root) if cfg.data.format == "kitti" else None
-    metrics = score_split(predictions, kitti_root) if predictions.gt else {}
+    metrics = score_split(predictions, kitti_layout_root(cfg.data)) if predictions.gt else {}
     return {"split": split, "frames": len(predictions.gt), "metrics": metrics}
+
+
+def kitti_layout_root(data: "DataConfig") -> Path | None:
+    """The dataset folder when it is in KITTI's layout (then KITTI AP is scored), else None."""
+    from cowin.data.dataset import resolved_format
+
+    return Path(data.root) if resolved_format(data) == "kitti" else None

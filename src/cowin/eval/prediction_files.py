@@ -39,8 +39,12 @@ import numpy as np
 from jaxtyping import Bool, Float, Int
 
 from cowin.errors import DataFormatError
+from cowin.files import open_file
+from cowin.validate import MAX_COORDINATE_M, MAX_OBJECT_SIZE_M, check_allocation, check_magnitude
 
 FORMAT = "cowin-bev-frame/1"
+# Decompressed arrays of one frame: 1,000 packed 1000 x 1000 masks take 125 MB.
+MAX_FRAME_BYTES = 256 << 20
 _OPTIONAL_PER_INSTANCE = {"num_points": np.int64, "difficulty": np.int64, "overlap_nlz": np.bool_}
 
 
@@ -109,8 +113,10 @@ def _unpack(path: Path, packed: np.ndarray, shape: tuple[int, int], key: str) ->
     cells = shape[0] * shape[1]
     if packed.dtype != np.uint8 or packed.ndim != 2 or packed.shape[1] != (cells + 7) // 8:
         raise DataFormatError(path, f"'{key}' must be uint8 packed bits of {shape} maps")
+    # Eight times the packed size: a small, well-compressed file can ask for gigabytes here.
+    check_allocation(f"'{key}'", (len(packed), *shape), 1, path)
     bits = np.unpackbits(packed, axis=-1, count=cells)
-    return bits.reshape(len(packed), *shape).astype(bool)
+    return bits.reshape(len(packed), *shape).view(bool)  # 0/1 bytes: a view, not a copy
 
 
 def _require(path: Path, data: dict[str, np.ndarray], key: str) -> np.ndarray:
@@ -142,6 +148,10 @@ def _per_instance(path: Path, data: dict[str, np.ndarray], count: int) -> dict[s
     planar = out["boxes"][:, [0, 1, 3, 4, 6]]  # z and dz may be NaN (heights unknown)
     if not (np.isfinite(out["scores"]).all() and np.isfinite(planar).all()):
         raise DataFormatError(path, "scores and boxes (except z, dz) must be finite")
+    if ((out["scores"] < 0) | (out["scores"] > 1)).any():  # the format says [0, 1]
+        raise DataFormatError(path, "'scores' must lie in [0, 1] (probabilities, not logits)")
+    check_magnitude(path, "box centre", planar[:, :2], MAX_COORDINATE_M)
+    check_magnitude(path, "box size", planar[:, 2:4], MAX_OBJECT_SIZE_M)
     return out
 
 
@@ -174,14 +184,29 @@ def read_frame(path: str | Path) -> FrameRecord:
     path = Path(path)
     try:
         # Our own handle: numpy leaks the one it opens when the zip turns out to be damaged.
-        with path.open("rb") as handle:
+        with open_file(path, "frame file") as handle:
             loaded = np.load(handle, allow_pickle=False)
             if not isinstance(loaded, np.lib.npyio.NpzFile):  # a lone .npy array
                 raise ValueError("a single array, not an archive of named arrays")
             with loaded as npz:
+                # what the members will decompress to, before decompressing any of them
+                size = sum(info.file_size for info in npz.zip.infolist())
+                if size > MAX_FRAME_BYTES:
+                    raise DataFormatError(
+                        path,
+                        f"its arrays hold {size} bytes, more than a frame may ({MAX_FRAME_BYTES})",
+                    )
                 data = {key: npz[key] for key in npz.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, zlib.error) as err:
-        raise DataFormatError(path, f"not a readable .npz file ({err})") from None
+    # NotImplementedError: a zip member with a compression method zipfile does not know
+    except (
+        OSError,
+        ValueError,
+        EOFError,
+        zipfile.BadZipFile,
+        zlib.error,
+        NotImplementedError,
+    ) as err:
+        raise DataFormatError(path, f"not a readable .npz file ({_one_line(err)})") from None
     if str(_require(path, data, "format")) != FORMAT:
         raise DataFormatError(path, f"format is not '{FORMAT}'")
     class_names = tuple(str(name) for name in _require(path, data, "class_names").reshape(-1))
@@ -198,6 +223,11 @@ def read_frame(path: str | Path) -> FrameRecord:
         source=str(path),
         **arrays,
     )
+
+
+def _one_line(err: Exception) -> str:
+    lines = str(err).strip().splitlines()
+    return lines[0] if lines else type(err).__name__
 
 
 def _read_dir(directory: str | Path) -> dict[str, tuple[Path, FrameRecord]]:
@@ -230,6 +260,25 @@ def pair_frames(
     gt, pred = _read_dir(gt_dir), _read_dir(pred_dir)
     if not gt:
         raise DataFormatError(gt_dir, "no *.npz frame files")
+    return _pair(gt, pred, gt_dir, pred_dir)
+
+
+def pair_records(
+    gt_records: Sequence[FrameRecord], gt_name: str, pred_dir: str | Path
+) -> tuple[list[FrameRecord], list[FrameRecord]]:
+    """`pair_frames` for ground truth built in memory (e.g. from a dataset folder, ``gt_name``)."""
+    gt = {record.frame_id: (Path(record.source or gt_name), record) for record in gt_records}
+    if len(gt) != len(gt_records):
+        raise DataFormatError(gt_name, "two ground-truth frames share a frame_id")
+    return _pair(gt, _read_dir(pred_dir), gt_name, pred_dir)
+
+
+def _pair(
+    gt: dict[str, tuple[Path, FrameRecord]],
+    pred: dict[str, tuple[Path, FrameRecord]],
+    gt_dir: str | Path,
+    pred_dir: str | Path,
+) -> tuple[list[FrameRecord], list[FrameRecord]]:
     for frame_id in sorted(set(gt) ^ set(pred)):
         path, other = (
             (pred[frame_id][0], gt_dir) if frame_id in pred else (gt[frame_id][0], pred_dir)

@@ -12,6 +12,8 @@ from jaxtyping import Bool, Float, Int
 
 from cowin.errors import ConfigError
 
+MAX_ROI_M = 1000.0  # the largest |coordinate| of a model's region of interest
+
 
 @dataclass(frozen=True, kw_only=True)
 class Roi:
@@ -135,6 +137,8 @@ class GridConfig:
                 raise ConfigError(
                     f"model.grid.{name} must be finite (low, high) with low < high, got {low, high}"
                 )
+            if max(abs(low), abs(high)) > MAX_ROI_M:  # a LiDAR sees ~200 m; 1e5 m is a typo
+                raise ConfigError(f"model.grid.{name} {low, high} lies beyond +-{MAX_ROI_M:g} m")
         if not (math.isfinite(self.cell_size) and self.cell_size > 0):
             raise ConfigError(f"model.grid.cell_size must be positive, got {self.cell_size}")
         for name in ("x_range", "y_range"):

@@ -46,8 +46,11 @@ def _candidate_pairs(
     low, cell, ny, nx = _bucket_layout(boxes, cell)
     # Truncation (not floor) may put points up to one cell left of / below the grid into its first
     # column / row: harmless, since candidates only need to include every point inside a box.
-    col = ((points[:, 0] - np.float32(low[0])) * np.float32(1 / cell)).astype(np.int32)
-    row = ((points[:, 1] - np.float32(low[1])) * np.float32(1 / cell)).astype(np.int32)
+    # A point near float32's limit (a damaged scan) overflows to Inf here and casts to an index
+    # far outside the grid (INT_MIN or INT_MAX), so it is never a candidate: no warning needed.
+    with np.errstate(over="ignore", invalid="ignore"):
+        col = ((points[:, 0] - np.float32(low[0])) * np.float32(1 / cell)).astype(np.int32)
+        row = ((points[:, 1] - np.float32(low[1])) * np.float32(1 / cell)).astype(np.int32)
     # Viewed as unsigned, negative indices become huge, so one comparison per axis suffices.
     candidates = np.flatnonzero((col.view(np.uint32) < nx) & (row.view(np.uint32) < ny))
     key = (row * nx + col)[candidates].astype(np.int16)  # row-major bucket index

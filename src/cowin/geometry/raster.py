@@ -9,6 +9,7 @@ import numpy as np
 from jaxtyping import Bool, Float, Int
 
 from cowin.geometry.grid import BevGrid
+from cowin.validate import check_allocation
 
 
 def points_in_polygon(
@@ -62,6 +63,7 @@ def _paint(grid: BevGrid, polygon: Float[np.ndarray, "V 2"], mask: Bool[np.ndarr
 
 def rasterize_polygon(grid: BevGrid, polygon: Float[np.ndarray, "V 2"]) -> Bool[np.ndarray, "Y X"]:
     """The footprint mask ``(Y, X)`` of one polygon in metres."""
+    check_allocation("a BEV mask", grid.shape, 1)  # a grid fitted to an absurd polygon
     mask = np.zeros(grid.shape, dtype=bool)
     _paint(grid, polygon, mask)
     return mask
@@ -71,6 +73,7 @@ def rasterize_polygons(
     grid: BevGrid, polygons: list[Float[np.ndarray, "V 2"]]
 ) -> Bool[np.ndarray, "M Y X"]:
     """One boolean mask per polygon, ``(M, Y, X)``; overlapping polygons may share cells."""
+    check_allocation("BEV masks", (len(polygons), *grid.shape), 1)
     masks = np.zeros((len(polygons), *grid.shape), dtype=bool)
     for m, polygon in enumerate(polygons):
         _paint(grid, polygon, masks[m])

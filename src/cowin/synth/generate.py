@@ -3,16 +3,27 @@
 Scenes are independent: each is seeded from ``(seed, index)`` and written by one task, so the files
 are byte-identical whatever the number of worker processes. Scans stream to disk one at a time,
 so memory stays flat however many scans are generated.
+
+A killed run must not leave a folder that looks complete: every file is written atomically
+(`cowin.files.write_atomic`), the marker ``cowin-generate.json`` says ``finished: false`` from the
+start and ``true`` only after the last file (the loaders refuse a folder whose marker says
+otherwise, `cowin.files.require_finished`), and worker processes die with their parent (Linux's
+``PR_SET_PDEATHSIG``) and are terminated when it is interrupted.
 """
 
+import ctypes
+import multiprocessing
+import os
 import shutil
+import signal
+import sys
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
 from cowin.errors import CowinError
+from cowin.files import write_marker
 from cowin.synth.sequence import SynthConfig, generate_sequence
 from cowin.synth.writers import SemanticKittiWriter, write_kitti_scan, write_kitti_splits
 
@@ -83,8 +94,33 @@ def write_scene(job: GenerateJob, index: int, on_scan: Callable[[], None] | None
     return count
 
 
-def _write_scene_task(job: GenerateJob, index: int) -> int:
-    return write_scene(job, index)
+def _write_scene_task(task: tuple[GenerateJob, int]) -> int:
+    return write_scene(*task)
+
+
+def _init_worker(parent: int) -> None:
+    """Die with the parent, and leave Ctrl-C to it (it terminates the pool)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        pr_set_pdeathsig = 1  # <sys/prctl.h>
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL)
+    if os.getppid() != parent:  # the parent died before prctl took effect
+        os._exit(1)
+
+
+def _write_in_pool(job: GenerateJob, workers: int, on_scene: Callable[[int], None]) -> None:
+    """Write the scenes with ``workers`` processes; any exception (Ctrl-C too) kills them all."""
+    pool = multiprocessing.Pool(workers, initializer=_init_worker, initargs=(os.getpid(),))
+    try:
+        tasks = [(job, index) for index in range(job.scenes)]
+        for count in pool.imap_unordered(_write_scene_task, tasks):
+            on_scene(count)
+        pool.close()
+    except BaseException:
+        pool.terminate()  # no worker goes on writing after the parent gave up
+        raise
+    finally:
+        pool.join()
 
 
 def check_workers(workers: int) -> None:
@@ -99,18 +135,22 @@ def generate_dataset(job: GenerateJob, *, workers: int = 1, progress: bool = Tru
     job.check()
     check_workers(workers)
     total = job.scenes * job.scans
+    details = {"format": job.format, "scenes": job.scenes, "scans": job.scans, "seed": job.seed}
+    write_marker(job.out, finished=False, **details)  # first: the folder is not whole yet
     written = 0
     with tqdm(total=total, unit="scan", disable=not progress, desc="generate") as bar:
         if workers == 1:
             for index in range(job.scenes):
                 written += write_scene(job, index, on_scan=lambda: bar.update(1))
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = [pool.submit(_write_scene_task, job, i) for i in range(job.scenes)]
-                for future in futures:
-                    count = future.result()
-                    written += count
-                    bar.update(count)
+
+            def on_scene(count: int) -> None:
+                nonlocal written
+                written += count
+                bar.update(count)
+
+            _write_in_pool(job, workers, on_scene)
     if job.format == "kitti":
         write_kitti_splits(job.out, [f"{i:06d}" for i in range(total)], job.scans)
+    write_marker(job.out, finished=True, written=written, **details)  # last
     return written

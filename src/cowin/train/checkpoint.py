@@ -81,7 +81,17 @@ def load_checkpoint(path: str | Path, *, resumable: bool = True) -> dict[str, An
     except pickle.UnpicklingError as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else "unsafe content"
         raise DataFormatError(path, f"refused: not a plain-data checkpoint ({first})") from None
-    except (RuntimeError, EOFError, zipfile.BadZipFile, OSError, ValueError) as err:
+    except (
+        RuntimeError,
+        EOFError,
+        zipfile.BadZipFile,
+        OSError,
+        ValueError,
+        LookupError,
+        TypeError,
+        AttributeError,
+        NotImplementedError,
+    ) as err:  # a damaged pickle stream raises the last four (fuzzing, issue 12)
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise DataFormatError(path, f"damaged or truncated checkpoint ({reason})") from None
     if not isinstance(payload, dict) or payload.get("format") not in (FORMAT, WEIGHTS_FORMAT):

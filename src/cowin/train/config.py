@@ -15,7 +15,9 @@ class TrainConfig:
     accumulate: int = 1  # gradient accumulation: micro-batches per optimiser step
     lr: float = 1.0e-4
     weight_decay: float = 1.0e-4
-    backbone_lr_mult: float = 0.1  # Mask2Former's backbone multiplier (encoder + backbone)
+    # encoder + backbone lr = lr * this. Mask2Former's 0.1 is for ImageNet-pretrained backbones;
+    # ours train from scratch (§4 names no pretraining), so 1.0 by default
+    backbone_lr_mult: float = 1.0
     warmup_steps: int = 200
     min_lr_ratio: float = 0.01  # the cosine decays to lr * min_lr_ratio
     clip_grad_norm: float = 0.1  # 0 turns clipping off (Mask2Former: 0.01 full model)
@@ -25,6 +27,7 @@ class TrainConfig:
     log_every: int = 10
     val_every: int = 500  # validation (metrics + a BEV picture in TensorBoard); 0: at the end only
     checkpoint_every: int = 500
+    validate_first: bool = False  # also validate the untrained weights before step 1 (a baseline)
     best_metric: str = "mask_ap50"
 
     def __post_init__(self) -> None:

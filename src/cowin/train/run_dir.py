@@ -17,7 +17,9 @@ from cowin.experiment import ExperimentConfig
 CONFIG_FILE = "config.yaml"
 LAST = "last.pt"
 BEST = "best.pt"
-RESUMABLE_KEYS = ("train.steps",)  # the schedule's length may grow: `--set train.steps=N`
+# What a resume may change: the schedule's length (`--set train.steps=N` extends a run) and the
+# execution resources, which are not part of the experiment
+RESUMABLE_KEYS = ("train.steps", "train.threads", "data.num_workers")
 
 
 def flatten(data: Any, prefix: str = "") -> dict[str, Any]:

@@ -27,7 +27,7 @@ from cowin.config import to_plain
 from cowin.data.collate import TrainBatch, collate
 from cowin.data.dataset import build_dataset
 from cowin.errors import CowinError
-from cowin.eval.model_eval import autocast, predict_split, score_split
+from cowin.eval.model_eval import autocast, kitti_layout_root, predict_split, score_split
 from cowin.experiment import ExperimentConfig
 from cowin.losses.criterion import SetCriterion
 from cowin.model import bev_grid, build_model
@@ -269,8 +269,7 @@ class Trainer:
             device=self.device,
             precision=cfg.train.precision,
         )
-        kitti_root = Path(cfg.data.root) if cfg.data.format == "kitti" else None
-        metrics = score_split(split, kitti_root) if split.gt else {}
+        metrics = score_split(split, kitti_layout_root(cfg.data)) if split.gt else {}
         if split.gt:
             gt, pred = split.gt[0], split.pred[0]
             picture = comparison_picture(
@@ -387,6 +386,9 @@ def _loop(
     started, seconds_before = time.monotonic(), state.seconds
     window = (time.monotonic(), state.step)
     stopped = False
+    if trainer.cfg.train.validate_first and state.step == 0:
+        trainer.validate_and_keep_best()
+        barrier(world)
     with tqdm(
         total=cfg.steps,
         initial=state.step,

@@ -1,132 +1,116 @@
-"""A bird's-eye-view picture of a frame (``cowin inspect --png``), drawn with numpy + Pillow.
+"""The bird's-eye-view picture of one frame (``cowin inspect --png``, ``cowin predict --png``).
 
-Points are coloured by height; complete footprints are outlined solid (orange), observed
-footprints dashed (magenta), and a short line marks each box's heading. As conventions.py says, the
-picture puts +x to the right and +y up (image rows are flipped relative to BEV map rows); the
-arrays never are.
+One matplotlib figure of a fixed size (about 1300 x 1100 px), whatever the window, so that its
+text stays legible: metres on the axes, a colour key for the point heights, a scale bar, the
+model's ROI, the instances numbered as in the text listing, and a legend of only what the frame
+holds (KITTI labels have no observed footprints). Ground truth is outlined, predictions (instances
+with a ``score``) are filled: `cowin.viz.draw` says how each layer looks.
 """
 
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from jaxtyping import Float, Int, UInt8
-from PIL import Image, ImageDraw
+from jaxtyping import Float, UInt8
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import Normalize
+from matplotlib.figure import Figure
 
 from cowin.data.frame import Frame
+from cowin.viz import draw
+from cowin.viz.draw import COMPLETE_COLOUR, OBSERVED_COLOUR, Window
 
-COMPLETE_COLOUR = (255, 140, 0)
-OBSERVED_COLOUR = (255, 0, 255)
-BACKGROUND = (12, 12, 16)
-# Height colour ramp (dark blue -> sky blue -> white) over z_range, as (stop, r, g, b); it holds
-# no orange or magenta, so the outlines stay readable on top of any point.
-_RAMP = np.array([[0.0, 30, 50, 150], [0.5, 90, 160, 230], [1.0, 240, 240, 240]])
-_DASH = 0.6  # metres per dash (and per gap) of observed outlines
+# The ROI of configs/<dataset>.yaml (x_range, y_range), outlined in the inspect pictures.
+DATASET_ROIS: dict[str, Window] = {
+    "kitti": Window(x_range=(0.0, 80.0), y_range=(-40.0, 40.0)),
+    "semantickitti": Window(x_range=(-40.0, 40.0), y_range=(-40.0, 40.0)),
+    "waymo": Window(x_range=(-51.2, 51.2), y_range=(-51.2, 51.2)),
+}
+FIGURE_INCHES = (8.8, 7.4)
+DPI = 150
+
+__all__ = [
+    "COMPLETE_COLOUR", "DATASET_ROIS", "OBSERVED_COLOUR", "BevView", "bev_figure", "render_bev",
+]  # fmt: skip
 
 
 @dataclass(frozen=True, kw_only=True)
 class BevView:
-    """The metric window of the picture and its resolution."""
+    """The metric window of the picture (``metres_per_pixel``: unused, fixed figure size)."""
 
     x_range: tuple[float, float]
     y_range: tuple[float, float]
-    metres_per_pixel: float
+    metres_per_pixel: float = 0.1
 
     @property
-    def size(self) -> tuple[int, int]:
-        """Image ``(width, height)`` in pixels."""
-        width = round((self.x_range[1] - self.x_range[0]) / self.metres_per_pixel)
-        height = round((self.y_range[1] - self.y_range[0]) / self.metres_per_pixel)
-        return max(width, 1), max(height, 1)
-
-    def to_pixels(self, xy: Float[np.ndarray, "N 2"]) -> Float[np.ndarray, "N 2"]:
-        """``(col, row)`` image coordinates; row 0 is the top, i.e. the largest y."""
-        col = (xy[:, 0] - self.x_range[0]) / self.metres_per_pixel
-        row = (self.y_range[1] - xy[:, 1]) / self.metres_per_pixel
-        return np.stack([col, row], axis=1)
+    def window(self) -> Window:
+        return Window(x_range=self.x_range, y_range=self.y_range)
 
 
-def default_view(frame: Frame, metres_per_pixel: float, max_range: float = 80.0) -> BevView:
+def default_view(frame: Frame, max_range: float = 80.0) -> BevView:
     """A square window centred on the sensor holding the points (up to ``max_range``) and boxes."""
     extent = [float(np.abs(frame.points[:, :2]).max(initial=1.0))]
     extent += [float(np.abs(inst.footprint).max()) for inst in frame.instances]
     reach = min(max(extent[0], 1.0), max_range)
     reach = max([reach, *extent[1:]]) + 1.0
-    return BevView(
-        x_range=(-reach, reach), y_range=(-reach, reach), metres_per_pixel=metres_per_pixel
-    )
+    return BevView(x_range=(-reach, reach), y_range=(-reach, reach))
 
 
 def height_colours(
     z: Float[np.ndarray, " N"], z_range: tuple[float, float]
 ) -> UInt8[np.ndarray, "N 3"]:
-    """RGB per point from its height, clipped to ``z_range``."""
-    t = np.clip((z - z_range[0]) / (z_range[1] - z_range[0]), 0.0, 1.0)
-    rgb = [np.interp(t, _RAMP[:, 0], _RAMP[:, channel]) for channel in (1, 2, 3)]
-    return np.stack(rgb, axis=1).astype(np.uint8)
+    """RGB per point from its height, clipped to ``z_range`` (the pictures' colour key)."""
+    rgba = draw.POINT_MAP(Normalize(*z_range, clip=True)(z))
+    return (np.asarray(rgba)[:, :3] * 255).round().astype(np.uint8)
 
 
-def _point_layer(
-    frame: Frame, view: BevView, z_range: tuple[float, float]
-) -> UInt8[np.ndarray, "_H _W 3"]:
-    width, height = view.size
-    image = np.empty((height, width, 3), dtype=np.uint8)
-    image[:] = BACKGROUND
-    order = np.argsort(frame.points[:, 2], kind="stable")  # higher points drawn last, on top
-    points = frame.points[order].astype(np.float64)
-    pixels: Int[np.ndarray, "N 2"] = np.floor(view.to_pixels(points[:, :2])).astype(np.int64)
-    col, row = pixels[:, 0], pixels[:, 1]
-    keep = (col >= 0) & (col < width) & (row >= 0) & (row < height)
-    image[pixels[keep, 1], pixels[keep, 0]] = height_colours(points[keep, 2], z_range)
-    return image
-
-
-def _dashed_polygon(
-    draw: ImageDraw.ImageDraw, polygon: Float[np.ndarray, "V 2"], view: BevView, colour: tuple
-) -> None:
-    """Outline a polygon with dashes of ``_DASH`` metres (PIL has no dashed lines)."""
-    for start, end in zip(polygon, np.roll(polygon, -1, axis=0), strict=True):
-        pieces = max(int(np.linalg.norm(end - start) / _DASH), 1)
-        ts = np.linspace(0.0, 1.0, pieces + 1)
-        for a, b in zip(ts[0::2], ts[1::2], strict=False):
-            dash = np.stack([start + a * (end - start), start + b * (end - start)])
-            segment = view.to_pixels(dash)
-            draw.line([tuple(p) for p in segment], fill=colour, width=2)
-
-
-def _solid_polygon(
-    draw: ImageDraw.ImageDraw, polygon: Float[np.ndarray, "V 2"], view: BevView, colour: tuple
-) -> None:
-    pixels = [tuple(p) for p in view.to_pixels(polygon)]
-    draw.line([*pixels, pixels[0]], fill=colour, width=2)
-
-
-def _heading(draw: ImageDraw.ImageDraw, box: Float[np.ndarray, " 7"], view: BevView) -> None:
-    front = box[:2] + 0.5 * box[3] * np.array([np.cos(box[6]), np.sin(box[6])])
-    draw.line([tuple(p) for p in view.to_pixels(np.stack([box[:2], front]))], fill=COMPLETE_COLOUR)
+def bev_figure(
+    frame: Frame,
+    view: BevView,
+    *,
+    roi: Window | None = None,
+    z_range: tuple[float, float] = (-2.5, 1.5),
+    title: str | None = None,
+) -> Figure:
+    """The BEV picture of ``frame`` over ``view`` as a matplotlib figure (module docstring)."""
+    window = view.window
+    figure = Figure(figsize=FIGURE_INCHES, dpi=DPI, layout="constrained")
+    ax = figure.add_subplot()
+    draw.setup_axes(ax, window, title if title is not None else f"frame {frame.frame_id}")
+    scatter = draw.draw_points(ax, frame.points, z_range, window)
+    draw.add_height_key(figure, ax, scatter)
+    truth = tuple(inst for inst in frame.instances if inst.score is None)
+    predicted = [inst for inst in frame.instances if inst.score is not None]
+    if predicted:
+        draw.draw_predictions(
+            ax, np.stack([inst.box for inst in predicted]),
+            np.array([inst.score for inst in predicted]),
+            [inst.footprint for inst in predicted], filled=True,
+        )  # fmt: skip
+    draw.draw_truth(ax, truth)  # after the fills: an outline stays orange over a prediction
+    if roi is not None:
+        draw.draw_roi(ax, roi)
+    draw.add_scale_bar(ax, window)
+    draw.legend(
+        ax, complete=any(inst.footprint_kind == "complete" for inst in truth),
+        observed=any(inst.footprint_kind == "observed" or inst.observed_footprint is not None
+                     for inst in truth),
+        predicted=bool(predicted), roi=roi is not None,
+    )  # fmt: skip
+    return figure
 
 
 def render_bev(
     frame: Frame,
     path: str | Path,
     *,
-    metres_per_pixel: float = 0.1,
     view: BevView | None = None,
+    roi: Window | None = None,
     z_range: tuple[float, float] = (-2.5, 1.5),
+    title: str | None = None,
 ) -> BevView:
     """Write the BEV picture of ``frame`` as a PNG and return the window it shows."""
-    view = view or default_view(frame, metres_per_pixel)
-    image = Image.fromarray(_point_layer(frame, view, z_range))
-    draw = ImageDraw.Draw(image)
-    for inst in frame.instances:
-        if inst.footprint_kind == "complete":
-            _solid_polygon(draw, inst.footprint, view, COMPLETE_COLOUR)
-        else:
-            _dashed_polygon(draw, inst.footprint, view, OBSERVED_COLOUR)
-        if inst.observed_footprint is not None:
-            _dashed_polygon(draw, inst.observed_footprint, view, OBSERVED_COLOUR)
-        _heading(draw, inst.box, view)
-    draw.text((8, 8), "solid orange: complete footprint", fill=COMPLETE_COLOUR)
-    draw.text((8, 22), "dashed magenta: observed footprint", fill=OBSERVED_COLOUR)
-    image.save(Path(path), format="PNG")
+    view = view or default_view(frame)
+    figure = bev_figure(frame, view, roi=roi, z_range=z_range, title=title)
+    FigureCanvasAgg(figure).print_png(str(path))
     return view

@@ -1,0 +1,206 @@
+"""The Python front door: ``cowin.load(checkpoint)`` -> `Predictor`; ``predict(points)`` (§3.5).
+
+    points (N, 4) x, y, z, intensity (LiDAR frame) | a list of them
+      -> the network (one batch)  -> class logits (B, Q, K+1), mask logits (B, Q, Y, X)
+      -> post-processing (§3.5)   -> per scan: masks on the BEV grid, footprint polygons, BEV boxes
+      -> heights from the points  -> oriented 3D boxes (x, y, z, dx, dy, dz, yaw)
+
+The config travels inside the checkpoint (`cowin.train.checkpoint`, read with
+``weights_only=True``); a file of another layout, format or version is refused with one line.
+Nothing here draws or writes files: `cowin.inference.outputs` does that for ``cowin predict``.
+"""
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
+
+import numpy as np
+import torch
+from jaxtyping import Bool, Float, Int
+from torch import Tensor, nn
+
+from cowin.errors import CowinError
+from cowin.eval.prediction_files import FrameRecord
+from cowin.geometry import BevGrid
+from cowin.inference.heights import boxes_with_heights
+from cowin.inference.postprocess import postprocess
+from cowin.structures import PointBatch, Predictions
+
+if TYPE_CHECKING:  # the experiment config imports the whole model: only for the annotation
+    from cowin.experiment import ExperimentConfig
+
+# Arguments are plain strings (from the command line too), checked with a one-line error.
+Precision = Literal["fp32", "bf16"]
+Scan = np.ndarray | Tensor  # (N, 4) float: x, y, z, intensity in the LiDAR frame
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScanDetections:
+    """The vehicles found in one scan, sorted by decreasing score (numpy, CPU).
+
+    ``boxes``: ``(x, y, z, dx, dy, dz, yaw)`` in the LiDAR frame (metres, radians), ``yaw`` the
+    heading (§3.5 resolves the rectangle's 180-degree ambiguity where the mask allows);
+    ``polygons``: D footprints, each ``(V, 2)`` metres, counter-clockwise; ``masks``: the BEV
+    masks on ``grid`` (rows along y, columns along x); ``labels`` index ``class_names``.
+    """
+
+    labels: Int[np.ndarray, " D"]
+    scores: Float[np.ndarray, " D"]
+    boxes: Float[np.ndarray, "D 7"]
+    polygons: tuple[np.ndarray, ...]
+    masks: Bool[np.ndarray, "D Y X"]
+    grid: BevGrid
+    class_names: tuple[str, ...]
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The class name of each detection."""
+        return tuple(self.class_names[int(label)] for label in self.labels)
+
+    def to_record(self, frame_id: str) -> FrameRecord:
+        """The scan in the `.npz` prediction-frame format (docs/prediction-format.md)."""
+        return FrameRecord(
+            frame_id=frame_id,
+            class_names=self.class_names,
+            labels=self.labels,
+            scores=self.scores,
+            boxes=self.boxes,
+            masks=self.masks,
+        )
+
+
+def as_points(scan: Scan) -> Float[np.ndarray, "N 4"]:
+    """An ``(N, 4)`` float32 array of a numpy array or tensor; other shapes: `CowinError`."""
+    array = scan.detach().cpu().numpy() if isinstance(scan, Tensor) else np.asarray(scan)
+    if array.ndim != 2 or array.shape[1] != 4 or array.dtype.kind not in "fiu":
+        raise CowinError(
+            f"a scan must be an (N, 4) array of numbers (x, y, z, intensity), got shape "
+            f"{array.shape} of dtype {array.dtype}"
+        )
+    points = np.asarray(array, dtype=np.float32)
+    finite = np.isfinite(points).all(axis=1)  # NaN rows (no return) would poison the voxel means
+    return points if finite.all() else points[finite]
+
+
+class Predictor:
+    """A model ready to predict: eval mode, on its device, with its config's post-processing."""
+
+    def __init__(
+        self,
+        model: nn.Module,
+        cfg: "ExperimentConfig",
+        *,
+        device: str = "cpu",
+        precision: str = "fp32",
+        trained: bool = True,
+        source: str = "",
+    ) -> None:
+        from cowin.model import bev_grid
+
+        self.device, self.precision = resolve_device(device), check_precision(precision)
+        self.model = model.to(self.device).eval()
+        self.cfg, self.grid = cfg, bev_grid(cfg.model)
+        self.class_names = cfg.targets.class_names
+        self.trained, self.source = trained, source  # untrained: say so wherever numbers appear
+
+    @torch.no_grad()
+    def forward(self, scans: Sequence[Float[np.ndarray, "_ 4"]]) -> Predictions:
+        """The network's raw outputs for a batch of scans (logits, mask embeddings)."""
+        from cowin.eval.model_eval import autocast
+
+        clouds = [torch.from_numpy(points) for points in scans]
+        batch = PointBatch.from_list(clouds).to(self.device)
+        with autocast(self.device, self.precision):
+            return self.model(batch)
+
+    def decode(
+        self,
+        class_logits: Float[Tensor, "Q K1"],
+        mask_logits: Float[Tensor, "Q Y X"],
+        points: Float[np.ndarray, "N 4"],
+    ) -> ScanDetections:
+        """One scan's detections from its logits (also for logits of an exported graph)."""
+        found = postprocess(class_logits, mask_logits, self.grid, **vars(self.cfg.postprocess))
+        roi = self.cfg.model.grid.roi
+        in_roi = points[roi.contains(points)]  # heights from the points the model saw
+        boxes = boxes_with_heights(found.boxes, in_roi, roi.z_range)
+        return ScanDetections(
+            labels=found.labels,
+            scores=found.scores,
+            boxes=boxes,
+            polygons=tuple(found.polygons),
+            masks=found.masks,
+            grid=self.grid,
+            class_names=self.class_names,
+        )
+
+    def predict(self, points: Scan | Sequence[Scan]) -> ScanDetections | list[ScanDetections]:
+        """Detections of one ``(N, 4)`` scan, or a list of detections for a list of scans."""
+        if isinstance(points, (np.ndarray, Tensor)):
+            return self.predict_batch([points])[0]
+        return self.predict_batch(list(points))
+
+    def predict_batch(self, scans: Sequence[Scan]) -> list[ScanDetections]:
+        """Detections of every scan, run through the network as one batch."""
+        if not scans:
+            return []
+        clouds = [as_points(scan) for scan in scans]
+        outputs = self.forward(clouds)
+        mask_logits = outputs.mask_logits  # (B, Q, Y, X), built once for the batch
+        return [
+            self.decode(outputs.class_logits[b], mask_logits[b], points)
+            for b, points in enumerate(clouds)
+        ]
+
+
+def resolve_device(device: str) -> torch.device:
+    """``cpu`` or ``cuda`` (when CUDA is there); anything else is a one-line `CowinError`."""
+    if device not in ("cpu", "cuda"):
+        raise CowinError(f"device must be 'cpu' or 'cuda', got {device!r}")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise CowinError("device 'cuda' asked for, but this torch sees no CUDA device")
+    return torch.device(device)
+
+
+def check_precision(precision: str) -> Precision:
+    if precision not in ("fp32", "bf16"):
+        raise CowinError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
+    return precision  # type: ignore[return-value]
+
+
+def load(
+    checkpoint: str | Path,
+    device: str = "cpu",
+    precision: str = "fp32",
+    *,
+    overrides: Sequence[str] = (),
+) -> Predictor:
+    """A `Predictor` from a checkpoint of ``cowin train`` or a weights-only file.
+
+    ``device``: ``"cpu"`` or ``"cuda"``; ``precision``: ``"fp32"`` or ``"bf16"`` (autocast; the
+    weights stay fp32).
+
+    ``overrides`` change what does not touch the weights, e.g.
+    ``["postprocess.score_threshold=0.3"]``. A file that is not a Co-Win checkpoint, or whose
+    config or weights do not fit this version, raises `DataFormatError` with one line.
+    """
+    from cowin.train import checkpoint as ckpt
+
+    path = Path(checkpoint)
+    payload = ckpt.load_checkpoint(path, resumable=False)
+    cfg = ckpt.config_of(payload, path, list(overrides))
+    model = ckpt.model_from_checkpoint(payload, cfg, path)
+    return Predictor(model, cfg, device=device, precision=precision, source=str(path))
+
+
+def untrained(cfg: "ExperimentConfig", device: str = "cpu", precision: str = "fp32") -> Predictor:
+    """A `Predictor` of a freshly initialised model (seeded): for demos before training."""
+    from cowin.model import build_model
+
+    torch.manual_seed(cfg.train.seed)
+    model = build_model(cfg.model)
+    return Predictor(model, cfg, device=device, precision=precision, trained=False)

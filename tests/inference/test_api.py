@@ -1,0 +1,84 @@
+"""`cowin.load` -> `Predictor.predict` on a tiny checkpoint: types, shapes, batching, refusals."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import cowin
+from cowin.errors import CowinError, DataFormatError
+from cowin.inference.api import ScanDetections
+
+
+def _scan(seed: int, count: int = 2000) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    points = rng.uniform([0, -6, -1.5, 0], [12, 6, 0.5, 1], size=(count, 4))
+    return points.astype(np.float32)
+
+
+def test_import_is_light() -> None:
+    import subprocess
+    import sys
+
+    code = "import sys, cowin; print('torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_round_trip(tiny_checkpoint: Path) -> None:
+    predictor = cowin.load(tiny_checkpoint, overrides=["postprocess.score_threshold=0.0"])
+    found = predictor.predict(_scan(0))
+    assert isinstance(found, ScanDetections)
+    assert found.grid.shape == (32, 32) and found.class_names == ("vehicle",)
+    count = len(found)
+    assert count >= 1  # threshold 0: every query with a non-empty mask survives NMS or not
+    assert found.boxes.shape == (count, 7) and np.isfinite(found.boxes).all()
+    assert found.masks.shape == (count, 32, 32) and found.masks.dtype == bool
+    assert found.scores.shape == (count,) and (np.diff(found.scores) <= 0).all()
+    assert len(found.polygons) == count and all(p.shape[1] == 2 for p in found.polygons)
+    assert found.names == ("vehicle",) * count
+    assert (found.boxes[:, 5] > 0).all()  # heights from the points (or the default)
+    record = found.to_record("f0")
+    assert record.masks is not None and record.boxes.shape == (count, 7)
+
+
+def test_batch_equals_single_scans(tiny_checkpoint: Path) -> None:
+    predictor = cowin.load(tiny_checkpoint, overrides=["postprocess.score_threshold=0.0"])
+    scans = [_scan(1), torch.from_numpy(_scan(2, 500)), np.zeros((0, 4), np.float32)]
+    batched = predictor.predict(scans)
+    assert isinstance(batched, list) and len(batched) == 3
+    alone = predictor.predict(scans[0])
+    assert isinstance(alone, ScanDetections)
+    np.testing.assert_allclose(batched[0].scores, alone.scores, atol=1e-5)
+    np.testing.assert_array_equal(batched[0].masks, alone.masks)
+
+
+def test_bf16_runs(tiny_checkpoint: Path) -> None:
+    found = cowin.load(tiny_checkpoint, precision="bf16").predict(_scan(3))
+    assert isinstance(found, ScanDetections)
+
+
+def test_bad_scan_and_arguments(tiny_checkpoint: Path) -> None:
+    predictor = cowin.load(tiny_checkpoint)
+    with pytest.raises(CowinError, match=r"\(N, 4\)"):
+        predictor.predict(np.zeros((10, 3)))
+    with pytest.raises(CowinError, match="precision"):
+        cowin.load(tiny_checkpoint, precision="fp16")
+    with pytest.raises(CowinError, match="device"):
+        cowin.load(tiny_checkpoint, device="tpu")
+
+
+def test_other_files_are_refused(tmp_path: Path, tiny_checkpoint: Path) -> None:
+    foreign = tmp_path / "other.pt"
+    torch.save({"state_dict": {}}, foreign)  # another project's layout
+    with pytest.raises(DataFormatError, match="not a Co-Win checkpoint"):
+        cowin.load(foreign)
+    payload = torch.load(tiny_checkpoint, weights_only=True)
+    payload["model"] = {k: v for k, v in payload["model"].items() if "decoder" not in k}
+    truncated = tmp_path / "older.pt"
+    torch.save(payload, truncated)
+    with pytest.raises(DataFormatError, match="weights do not fit"):
+        cowin.load(truncated)
+    with pytest.raises(DataFormatError, match="not found"):
+        cowin.load(tmp_path / "missing.pt")
