@@ -58,11 +58,19 @@ def test_train_then_evaluate_then_extend(tmp_path: Path) -> None:
     assert {"mask_ap", "mask_ap50", "mask_ap70", "miou"} <= set(report["metrics"])
 
     kitti = tmp_path / "kitti"  # the same checkpoint on generated KITTI-layout files
-    made = invoke("generate", "--format", "kitti", "--out", str(kitti), "--scenes", "2",
-                  "--seed", "3")
+    made = invoke(
+        "generate", "--format", "kitti", "--out", str(kitti), "--scenes", "2", "--seed", "3"
+    )
     assert made.exit_code == 0, made.output
-    scored = invoke("evaluate", "checkpoint", "--checkpoint", str(run / "last.pt"),
-                    "--data", str(kitti), "--json")
+    scored = invoke(
+        "evaluate",
+        "checkpoint",
+        "--checkpoint",
+        str(run / "last.pt"),
+        "--data",
+        str(kitti),
+        "--json",
+    )
     assert scored.exit_code == 0, scored.output
     report = json.loads(scored.stdout)
     assert report["frames"] == 1  # ImageSets/val.txt: the second scene
