@@ -81,7 +81,7 @@ def test_finished_run_has_a_finished_marker(tmp_path: Path) -> None:
 
 def test_sigkill_of_the_parent_kills_the_workers(tmp_path: Path) -> None:
     out = tmp_path / "synth"
-    process = _start(out, scenes=40)
+    process = _start(out, scenes=2000)  # minutes of work: the signal always lands mid-run
     workers = _wait_for_scans(process, out)
     process.kill()
     process.communicate()  # reaps it and closes the pipes
@@ -94,7 +94,7 @@ def test_sigkill_of_the_parent_kills_the_workers(tmp_path: Path) -> None:
 
 def test_ctrl_c_stops_everything_with_one_line(tmp_path: Path) -> None:
     out = tmp_path / "synth"
-    process = _start(out, scenes=40)
+    process = _start(out, scenes=2000)  # minutes of work: the signal always lands mid-run
     workers = _wait_for_scans(process, out)
     start = time.monotonic()
     process.send_signal(signal.SIGINT)
