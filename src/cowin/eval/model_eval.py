@@ -24,6 +24,8 @@ from cowin.inference.heights import boxes_with_heights
 from cowin.inference.postprocess import PostprocessConfig, postprocess
 
 if TYPE_CHECKING:  # the experiment config imports the whole model: only for the annotation
+    from torch.utils.data import Dataset
+
     from cowin.data.config import DataConfig
     from cowin.experiment import ExperimentConfig
 
@@ -147,37 +149,59 @@ def evaluate_on_split(
     device: torch.device,
 ) -> dict:
     """Predict ``split`` of ``cfg.data`` (never augmented) and score it (`cowin evaluate`)."""
-    from torch.utils.data import DataLoader, Subset
-
-    from cowin.data.collate import collate
     from cowin.data.dataset import build_dataset
     from cowin.model import bev_grid
 
-    grid = bev_grid(cfg.model)
     dataset = build_dataset(
         cfg.data,
         cfg.targets,
         cfg.augment,
         cfg.model.grid.roi,
-        grid,
+        bev_grid(cfg.model),
         split,
         seed=cfg.train.seed,
         augmented=False,
     )
-    if cfg.data.val_frames:
-        dataset = Subset(dataset, range(min(cfg.data.val_frames, len(dataset))))
-    loader = DataLoader(dataset, batch_size=cfg.train.batch_size, collate_fn=collate)
-    predictions = predict_split(
-        model.to(device),
+    predictions, metrics = predict_and_score(
+        model.to(device), first_frames(dataset, cfg.data.val_frames), cfg, device
+    )
+    return {"split": split, "frames": len(predictions.gt), "metrics": metrics}
+
+
+def first_frames(dataset: "Dataset", limit: int) -> "Dataset":
+    """The first ``limit`` samples of ``dataset`` (``data.val_frames``; 0: all of them)."""
+    from torch.utils.data import Subset
+
+    return Subset(dataset, range(min(limit, len(dataset)))) if limit else dataset
+
+
+def predict_and_score(
+    model: nn.Module, dataset: "Dataset", cfg: "ExperimentConfig", device: torch.device
+) -> tuple[SplitPredictions, dict[str, float]]:
+    """Predict ``dataset`` with the config's post-processing and score it (validation during
+    training and `cowin evaluate checkpoint` alike)."""
+    from torch.utils.data import DataLoader
+
+    from cowin.data.collate import collate
+    from cowin.model import bev_grid
+
+    # Its own generator: making the loader must not draw from torch's global RNG (exact resume).
+    loader = DataLoader(
+        dataset,
+        batch_size=cfg.train.batch_size,
+        collate_fn=collate,
+        generator=torch.Generator().manual_seed(0),
+    )
+    split = predict_split(
+        model,
         loader,
-        grid,
+        bev_grid(cfg.model),
         cfg.postprocess,
         cfg.model.grid.z_range,
         device=device,
         precision=cfg.train.precision,
     )
-    metrics = score_split(predictions, kitti_layout_root(cfg.data)) if predictions.gt else {}
-    return {"split": split, "frames": len(predictions.gt), "metrics": metrics}
+    return split, (score_split(split, kitti_layout_root(cfg.data)) if split.gt else {})
 
 
 def kitti_layout_root(data: "DataConfig") -> Path | None:

@@ -21,13 +21,13 @@ import numpy as np
 import torch
 from torch import nn
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, Dataset, Subset
+from torch.utils.data import DataLoader, Dataset
 
 from cowin.config import to_plain
 from cowin.data.collate import TrainBatch, collate
 from cowin.data.dataset import build_dataset
 from cowin.errors import CowinError
-from cowin.eval.model_eval import autocast, kitti_layout_root, predict_split, score_split
+from cowin.eval.model_eval import autocast, first_frames, predict_and_score
 from cowin.experiment import ExperimentConfig
 from cowin.losses.criterion import SetCriterion
 from cowin.model import bev_grid, build_model
@@ -171,8 +171,8 @@ class Trainer:
             split,
             seed=cfg.train.seed,
         )
-        if split == "val" and cfg.data.val_frames:
-            dataset = Subset(dataset, range(min(cfg.data.val_frames, len(dataset))))
+        if split == "val":
+            dataset = first_frames(dataset, cfg.data.val_frames)
         return dataset
 
     # -- checkpoints ------------------------------------------------------------------------
@@ -253,23 +253,7 @@ class Trainer:
 
     def validate(self) -> dict[str, float]:
         """Validation metrics of the current weights (rank 0), with a picture in TensorBoard."""
-        cfg = self.cfg
-        loader = DataLoader(
-            self.val_set,
-            batch_size=cfg.train.batch_size,
-            collate_fn=collate,
-            generator=_generator(0),
-        )
-        split = predict_split(
-            self.model,
-            loader,
-            self.grid,
-            cfg.postprocess,
-            cfg.model.grid.z_range,
-            device=self.device,
-            precision=cfg.train.precision,
-        )
-        metrics = score_split(split, kitti_layout_root(cfg.data)) if split.gt else {}
+        split, metrics = predict_and_score(self.model, self.val_set, self.cfg, self.device)
         if split.gt:
             gt, pred = split.gt[0], split.pred[0]
             picture = comparison_picture(
