@@ -70,6 +70,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--keep", default=None, help="Also keep the exported .onnx file here.")
+    parser.add_argument("--json", default=None, help="Also write the rows (and the machine) here.")
     args = parser.parse_args()
 
     import torch
@@ -98,6 +99,9 @@ def main() -> None:
             onnx_s = best_time(lambda: onnx_export.run_onnx(session, points), args.repeats)  # noqa: B023
             rows.append({"scan": name, "points": len(points), **dataclasses.asdict(parity),
                          "torch_s": torch_s, "onnx_s": onnx_s})  # fmt: skip
+    from cowin.machine import describe_line
+
+    print(describe_line())
     print(f"config {args.checkpoint or args.config}: export {export_s:.0f} s, {size_mb:.1f} MB, "
           f"{args.threads} threads, load {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(f"{'scan':<18}{'points':>8}{'|d cls|':>10}{'|d mask|':>10}{'max|mask|':>10}"
@@ -107,7 +111,14 @@ def main() -> None:
               f"{row['mask_logits']:>10.1e}{row['mask_scale']:>10.1f}{row['flipped_cells']:>8}"
               f"{row['detections']:>6}{row['same_detections']!s:>6}"
               f"{row['torch_s']:>9.3f}{row['onnx_s']:>9.3f}")  # fmt: skip
-    json.dump({"export_s": export_s, "size_mb": size_mb, "rows": rows}, sys.stderr, indent=1)
+    result = {"export_s": export_s, "size_mb": size_mb, "rows": rows}
+    json.dump(result, sys.stderr, indent=1)
+    if args.json:
+        from cowin.machine import describe
+
+        command = "python benchmarks/bench_onnx.py " + " ".join(sys.argv[1:])
+        payload = {"command": command, "machine": describe(), **result}
+        Path(args.json).write_text(json.dumps(payload, indent=1) + "\n")
 
 
 if __name__ == "__main__":

@@ -109,3 +109,24 @@ def test_the_synthetic_config_runs_a_forward():
     with torch.no_grad():
         preds = model(PointBatch.from_list([points]))
     assert preds.mask_logits.shape == (1, 4, 200, 200)
+
+
+def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
+    """Issue 10: every row of the CPU-budget ablation differs from the main model in its model
+    switches only, so the table compares parts and nothing else."""
+    main = load_experiment(CONFIGS / "kitti_cpu.yaml")
+    rows = sorted((CONFIGS / "results").glob("*.yaml"))
+    assert {p.stem for p in rows} >= {"baseline_cpu", "afn_cpu", "spcn_cpu", "ggit_cpu"}
+    for path in rows:
+        row = load_experiment(path)
+        assert row.model != main.model, path
+        assert row.model.grid == main.model.grid, path
+        assert (row.train, row.data, row.targets, row.augment, row.loss) == (
+            main.train, main.data, main.targets, main.augment, main.loss
+        ), path  # fmt: skip
+
+
+def test_cpu_budget_grid_covers_kittis_labelled_view():
+    grid = load_experiment(CONFIGS / "kitti_cpu.yaml").model.grid
+    assert grid.x_range[0] <= 0.0 and grid.x_range[1] >= 70.0  # KITTI labels up to ~70 m ahead
+    assert grid.y_range[0] <= -40.0 and grid.y_range[1] >= 40.0  # the camera's 90-degree view

@@ -210,3 +210,23 @@ def test_genuine_semantickitti(tmp_path: Path, real_data: Path, tiny_checkpoint:
     )  # fmt: skip
     assert scored.exit_code == 0, scored.output
     assert json.loads(scored.stdout)["frames"] == 3
+
+
+def test_without_checkpoint_the_shipped_one_runs(
+    tmp_path: Path, street: Path, tiny_checkpoint: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import cowin.inference.api as api
+
+    monkeypatch.setattr(api, "SHIPPED_CHECKPOINT", tiny_checkpoint)
+    out = tmp_path / "out"
+    made = invoke(
+        "predict", "--format", "kitti", "--root", street, "--split", "all", "--out", out, *LOW
+    )
+    assert made.exit_code == 0, made.output
+    assert (out / "frames" / "000000.npz").is_file()
+    monkeypatch.setattr(api, "SHIPPED_CHECKPOINT", tmp_path / "gone.pt")
+    missing = invoke(
+        "predict", "--format", "kitti", "--root", street, "--out", tmp_path / "o2", *LOW
+    )
+    assert missing.exit_code != 0 and "Traceback" not in missing.output
+    assert "gone.pt: no shipped checkpoint here" in missing.output

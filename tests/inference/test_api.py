@@ -54,9 +54,17 @@ def test_batch_equals_single_scans(tiny_checkpoint: Path) -> None:
     np.testing.assert_array_equal(batched[0].masks, alone.masks)
 
 
-def test_bf16_runs(tiny_checkpoint: Path) -> None:
-    found = cowin.load(tiny_checkpoint, precision="bf16").predict(_scan(3))
-    assert isinstance(found, ScanDetections)
+def test_bf16_runs(tiny_checkpoint: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from contextlib import nullcontext
+
+    from cowin import machine
+
+    monkeypatch.setattr(machine, "_warned_slow_bf16", set())
+    native = machine.cpu_bf16_flags()
+    with nullcontext() if native else pytest.warns(UserWarning, match="no native bf16"):
+        predictor = cowin.load(tiny_checkpoint, precision="bf16")
+    assert predictor.precision == "bf16"
+    assert isinstance(predictor.predict(_scan(3)), ScanDetections)
 
 
 def test_bad_scan_and_arguments(tiny_checkpoint: Path) -> None:
@@ -82,3 +90,14 @@ def test_other_files_are_refused(tmp_path: Path, tiny_checkpoint: Path) -> None:
         cowin.load(truncated)
     with pytest.raises(DataFormatError, match="not found"):
         cowin.load(tmp_path / "missing.pt")
+
+
+def test_precision_auto_follows_the_cpu(
+    tiny_checkpoint: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from cowin import machine
+
+    monkeypatch.setattr(machine, "cpu_bf16_flags", lambda: ())
+    assert cowin.load(tiny_checkpoint).precision == "fp32"  # auto is the default
+    monkeypatch.setattr(machine, "cpu_bf16_flags", lambda: ("amx_bf16",))
+    assert cowin.load(tiny_checkpoint, precision="auto").precision == "bf16"

@@ -43,7 +43,12 @@ def _start(out: Path, scenes: int) -> subprocess.Popen:
     args = [sys.executable, "-m", "cowin", "generate", "--format", "kitti", "--out", str(out),
             "--scenes", str(scenes), "--seed", "0", "--workers", "2"]  # fmt: skip
     env = os.environ | {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    return subprocess.Popen(args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    # A suite started in the background (`pytest &` in a script) inherits an ignored SIGINT,
+    # which the child would inherit too: Ctrl-C is what the test sends, so restore it.
+    return subprocess.Popen(
+        args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )  # fmt: skip
 
 
 def _wait_for_scans(process: subprocess.Popen, out: Path, timeout: float = 120.0) -> list[int]:

@@ -3,7 +3,8 @@
 The config travels inside the checkpoint; ``--data`` points it at a dataset folder (or the
 synthetic world) and ``--set`` may change what does not touch the weights (post-processing
 thresholds, ``data.val_frames``, batch size). Every metric that fits the layout is printed: BEV
-mask AP / AP50 / AP70 and mIoU always, the official KITTI Car AP (BEV, 3D) on KITTI-layout data.
+mask AP / AP50 / AP70 and mIoU always, the official KITTI Car AP (BEV, 3D) on KITTI-layout data,
+Waymo mAP / mAPH (LEVEL_1, LEVEL_2; BEV, 3D) on Waymo v2 folders.
 """
 
 import json
@@ -29,6 +30,13 @@ def evaluate_checkpoint(
     ] = None,
     device: Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")] = "auto",
     as_json: Annotated[bool, typer.Option("--json", help="Print every number as JSON.")] = False,
+    completion: Annotated[
+        bool,
+        typer.Option(
+            "--completion",
+            help="Also the footprint IoU against the visible fraction (frames that know it).",
+        ),
+    ] = False,
 ) -> None:
     """Score a checkpoint on a split with every metric that fits its layout."""
     from cowin.errors import CowinError
@@ -42,7 +50,9 @@ def evaluate_checkpoint(
     payload = ckpt.load_checkpoint(checkpoint, resumable=False)
     cfg = ckpt.config_of(payload, checkpoint, data_overrides(data) + (overrides or []))
     model = ckpt.model_from_checkpoint(payload, cfg, checkpoint)
-    report = evaluate_on_split(model, cfg, split, resolve_device(device, World()))
+    report = evaluate_on_split(
+        model, cfg, split, resolve_device(device, World()), completion=completion
+    )
     report = {"checkpoint": str(checkpoint), "step": payload.get("step"), **report}
     typer.echo(json.dumps(report, indent=2) if as_json else _table(report))
 
@@ -50,4 +60,12 @@ def evaluate_checkpoint(
 def _table(report: dict) -> str:
     lines = [f"{report['checkpoint']} (step {report['step']}), {report['frames']} frames"]
     lines += [f"  {name:<26}{value:>8.2f}" for name, value in report["metrics"].items()]
+    if "completion" in report:
+        done = report["completion"]
+        lines.append(f"  footprint IoU against the visible fraction ({done['vehicles']} vehicles)")
+        lines += [
+            f"    {b['low']:>4.0%}-{b['high']:<4.0%} {b['count']:>6} vehicles"
+            f"  mean IoU {b['mean_iou']:.3f}  IoU>=0.8 {b['share_iou_80']:.1%}"
+            for b in done["bins"]
+        ]
     return "\n".join(lines)

@@ -1,4 +1,6 @@
-"""``cowin generate``: write a synthetic LiDAR dataset in the KITTI or SemanticKITTI layout."""
+"""``cowin generate``: write a synthetic LiDAR dataset in the KITTI, SemanticKITTI or Waymo v2
+layout (``--segments`` / ``--frames-per-segment`` are Waymo's names for ``--scenes`` /
+``--scans-per-sequence``)."""
 
 import enum
 from pathlib import Path
@@ -13,6 +15,40 @@ from cowin.errors import CowinError
 class OutputFormat(str, enum.Enum):  # not StrEnum: Python 3.10 is supported
     kitti = "kitti"
     semantickitti = "semantickitti"
+    waymo = "waymo"
+
+
+def _one_of(names: tuple[str, str], values: tuple[int | None, int | None]) -> int | None:
+    """The value given under either of two option names; they must agree if both are given."""
+    first, second = values
+    if first is not None and second is not None and first != second:
+        raise CowinError(f"{names[0]} {first} and {names[1]} {second} disagree; give one")
+    return first if first is not None else second
+
+
+def _counts(
+    format: OutputFormat,
+    scenes: int | None,
+    sequences: int | None,
+    segments: int | None,
+    scans: int | None,
+    frames: int | None,
+) -> tuple[int, int]:
+    """(scenes, scans per scene) from the generic options or the format's own names for them."""
+    if sequences is not None and format is not OutputFormat.semantickitti:
+        raise CowinError(
+            f"--sequences applies to --format semantickitti; use --scenes for {format.value}"
+        )
+    if (segments is not None or frames is not None) and format is not OutputFormat.waymo:
+        raise CowinError("--segments and --frames-per-segment apply to --format waymo")
+    own = {"semantickitti": ("--sequences", sequences), "waymo": ("--segments", segments)}
+    name, value = own.get(format.value, ("", None))
+    count = _one_of(("--scenes", name), (scenes, value))
+    if count is None:
+        raise CowinError("give --scenes" + (f" (or {name})" if name else ""))
+    per_scene = _one_of(("--scans-per-sequence", "--frames-per-segment"), (scans, frames))
+    default = 1 if format is OutputFormat.kitti else 10
+    return count, default if per_scene is None else per_scene
 
 
 @user_errors
@@ -21,14 +57,21 @@ def generate(
     out: Annotated[Path, typer.Option(help="Output folder (must be empty unless --overwrite).")],
     seed: Annotated[int, typer.Option(help="Seed: the same seed gives byte-identical files.")],
     scenes: Annotated[
-        int | None, typer.Option(help="Scenes (KITTI frames; SemanticKITTI: sequences).")
+        int | None,
+        typer.Option(help="Scenes (KITTI frames; SemanticKITTI: sequences; Waymo: segments)."),
     ] = None,
     sequences: Annotated[
         int | None, typer.Option(help="SemanticKITTI sequences (default: --scenes).")
     ] = None,
+    segments: Annotated[
+        int | None, typer.Option(help="Waymo segments (default: --scenes).")
+    ] = None,
     scans_per_sequence: Annotated[
         int | None,
-        typer.Option(help="Scans per scene at 10 Hz (default 1 KITTI, 10 SemanticKITTI)."),
+        typer.Option(help="Scans per scene at 10 Hz (default 1 KITTI, 10 SemanticKITTI, Waymo)."),
+    ] = None,
+    frames_per_segment: Annotated[
+        int | None, typer.Option(help="Waymo frames per segment (= --scans-per-sequence).")
     ] = None,
     workers: Annotated[int, typer.Option(help="Worker processes (output identical to 1).")] = 1,
     overwrite: Annotated[bool, typer.Option(help="Replace the layout's folders in --out.")] = False,
@@ -41,15 +84,9 @@ def generate(
         prepare_output,
     )
 
-    kitti = format is OutputFormat.kitti
-    if kitti and sequences is not None:
-        raise CowinError("--sequences applies to --format semantickitti; use --scenes for kitti")
-    if sequences is not None and scenes is not None and sequences != scenes:
-        raise CowinError(f"--scenes {scenes} and --sequences {sequences} disagree; give one")
-    count = scenes if kitti or sequences is None else sequences
-    if count is None:
-        raise CowinError("give --scenes (or --sequences for semantickitti)")
-    scans = scans_per_sequence if scans_per_sequence is not None else (1 if kitti else 10)
+    count, scans = _counts(
+        format, scenes, sequences, segments, scans_per_sequence, frames_per_segment
+    )
     job = GenerateJob(format=format.value, out=out, scenes=count, scans=scans, seed=seed)
     job.check()  # generate_dataset checks again, but the output folder must not be touched first
     check_workers(workers)

@@ -33,9 +33,14 @@ def load_frame(kind: DatasetFormat, root: Path, frame_id: str, sequence: str | N
     if kind is DatasetFormat.semantickitti:
         if sequence is None:
             raise CowinError("--sequence is required for --format semantickitti (e.g. 00)")
+        from cowin.data.completion_cache import load_completion
         from cowin.data.semantickitti import load_semantickitti_frame
+        from cowin.data.semantickitti_io import sequence_dir
 
-        return load_semantickitti_frame(root, sequence, frame_id)
+        # A first inspect aggregates the whole sequence (minutes for a long one): show a bar.
+        labelled = (sequence_dir(root, sequence) / "labels").is_dir()
+        aggregation = load_completion(root, sequence, progress=True) if labelled else None
+        return load_semantickitti_frame(root, sequence, frame_id, aggregation=aggregation)
     from cowin.data.waymo import load_waymo_frame
 
     return load_waymo_frame(root, frame_id)

@@ -3,6 +3,7 @@
 ``--format kitti|semantickitti|waymo|synthetic --root R [--split val|train|all]`` reads a dataset
 in its own layout; ``--points FILE_OR_DIR`` reads ``.bin``, ``.npy``, ``.pcd`` or ``.ply`` scans
 (`cowin.data.scanfile`), optionally moved by ``--transform`` (a 4x4 LiDAR-from-sensor matrix).
+Without ``--checkpoint`` the checkpoint shipped in the repository runs (`SHIPPED_CHECKPOINT`).
 Writes ``OUT/frames/*.npz`` (``cowin evaluate masks|waymo``), ``OUT/kitti/*.txt`` where a
 calibration exists (``cowin evaluate kitti``) and, with ``--png``, ``OUT/png/*.png``.
 """
@@ -17,8 +18,11 @@ from cowin.cli._common import user_errors
 
 @user_errors
 def predict(
-    checkpoint: Annotated[Path, typer.Option("--checkpoint", help="A .pt file of cowin train.")],
     out: Annotated[Path, typer.Option("--out", help="Folder for the result files.")],
+    checkpoint: Annotated[
+        Path | None,
+        typer.Option("--checkpoint", help="A .pt file of cowin train (default: the shipped one)."),
+    ] = None,
     format: Annotated[
         str | None,
         typer.Option("--format", help="Dataset layout: kitti, semantickitti, waymo, synthetic."),
@@ -33,7 +37,9 @@ def predict(
     ] = None,
     png: Annotated[bool, typer.Option("--png", help="Also write a BEV picture per scan.")] = False,
     device: Annotated[str, typer.Option("--device", help="cpu or cuda.")] = "cpu",
-    precision: Annotated[str, typer.Option("--precision", help="fp32 or bf16.")] = "fp32",
+    precision: Annotated[
+        str, typer.Option("--precision", help="auto (bf16 where native), fp32 or bf16.")
+    ] = "auto",
     overrides: Annotated[
         list[str] | None,
         typer.Option("--set", help="Override e.g. postprocess.score_threshold=0.3"),
@@ -44,7 +50,7 @@ def predict(
     from cowin.data.scanfile import read_transform, scan_files
     from cowin.errors import CowinError
     from cowin.inference import run
-    from cowin.inference.api import load
+    from cowin.inference.api import load, shipped_checkpoint
     from cowin.inference.frames import DatasetSplit
     from cowin.inference.outputs import PredictionWriter
 
@@ -56,7 +62,9 @@ def predict(
     files = scan_files(points) if points is not None else []
     matrix = read_transform(transform) if transform is not None else None
     source = DatasetSplit(format=format, root=root, split=split) if format is not None else None
-    predictor = load(checkpoint, device, precision, overrides=overrides or [])
+    predictor = load(
+        checkpoint or shipped_checkpoint(), device, precision, overrides=overrides or []
+    )
     writer = PredictionWriter(out, png=png)
     summary = (
         run.predict_split(predictor, source, writer, progress=progress)

@@ -211,8 +211,12 @@ def load_completion(
     *,
     cache_dir: str | Path | None = None,
     config: CompletionConfig | None = None,
+    progress: bool | None = None,
 ) -> SequenceCompletion:
-    """The aggregation of ``root/sequences/<sequence>``, from the cache or built (and cached)."""
+    """The aggregation of ``root/sequences/<sequence>``, from the cache or built (and cached).
+
+    ``progress``: a progress bar on stderr while it is built (None: only on a terminal).
+    """
     config = config or CompletionConfig()
     seq_dir = sequence_dir(root, sequence)
     ids = scan_ids(seq_dir)
@@ -225,7 +229,8 @@ def load_completion(
         except Exception as exc:  # any unreadable cache is rebuilt, never trusted
             reason = f"{type(exc).__name__}: {exc}".splitlines()[0]
             warn_data(f"{path}: corrupt completion cache ({reason}); rebuilding")
-    completion = build_completion(seq_dir, ids, sequence_poses(seq_dir, ids), config)
+    poses = sequence_poses(seq_dir, ids)
+    completion = build_completion(seq_dir, ids, poses, config, progress=progress)
     try:
         write_cache(path, completion, signature)
     except OSError as exc:

@@ -23,7 +23,7 @@ from jaxtyping import Float, Float32, Int
 from cowin.data.frame import Frame, Instance
 from cowin.data.pointfile import finite_rows
 from cowin.errors import DataFormatError
-from cowin.files import check_file
+from cowin.files import check_file, require_finished
 from cowin.geometry import bev_corners, points_in_boxes
 from cowin.validate import (
     MAX_COORDINATE_M,
@@ -267,6 +267,7 @@ class WaymoIndex:
     @classmethod
     def build(cls, root: str | Path) -> "WaymoIndex":
         root = Path(root)
+        require_finished(root)  # a folder `cowin generate` left unfinished is not a dataset
         lidar_dir = root / "lidar"
         files = sorted(lidar_dir.glob("*.parquet")) if lidar_dir.is_dir() else []
         if not files:

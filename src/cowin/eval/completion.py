@@ -17,12 +17,13 @@ above 1 (an observed polygon reaching past the complete one) are kept in the sta
 into the last histogram bin. Pure numpy.
 """
 
+import itertools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
-from jaxtyping import Bool
+from jaxtyping import Bool, Float
 from scipy.optimize import linear_sum_assignment
 
 DEFAULT_MIN_VISIBILITY = 0.1
@@ -160,23 +161,86 @@ def predicted_rows(
 ) -> list[CompletionRow]:
     """Rows ``(key, scan, |pred ∩ complete|, |complete|)`` with each complete footprint matched to
     one predicted mask by maximum-IoU assignment (areas in cells)."""
-    cells = complete_masks.shape[1] * complete_masks.shape[2]
-    complete = complete_masks.reshape(len(complete_masks), cells).astype(np.float64)
-    pred = pred_masks.reshape(len(pred_masks), cells).astype(np.float64)
-    inter = complete @ pred.T  # (M, D): shared cells of every footprint/prediction pair
-    union = complete.sum(1)[:, None] + pred.sum(1)[None, :] - inter
-    iou = np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
-    matched = np.zeros(len(complete))
-    if iou.size:
-        rows, cols = linear_sum_assignment(iou, maximize=True)
-        keep = iou[rows, cols] > 0
-        matched[rows[keep]] = inter[rows[keep], cols[keep]]
+    inter, iou = _overlaps(complete_masks, pred_masks)
+    rows, cols = _assign(iou)
+    matched = np.zeros(len(complete_masks))
+    matched[rows] = inter[rows, cols]
+    areas = complete_masks.sum(axis=(1, 2))
     return [
         CompletionRow(
-            key=key,
-            scan=scan,
-            observed_area=float(matched[m]),
-            complete_area=float(complete[m].sum()),
+            key=key, scan=scan, observed_area=float(matched[m]), complete_area=float(areas[m])
         )
         for m, key in enumerate(instance_keys)
     ]
+
+
+def _overlaps(
+    complete_masks: Bool[np.ndarray, "M Y X"], pred_masks: Bool[np.ndarray, "D Y X"]
+) -> tuple[Float[np.ndarray, "M D"], Float[np.ndarray, "M D"]]:
+    """Shared cells and IoU of every footprint/prediction pair."""
+    cells = complete_masks.shape[1] * complete_masks.shape[2]  # an empty stack has no -1 size
+    complete = complete_masks.reshape(len(complete_masks), cells).astype(np.float64)  # (M, YX)
+    pred = pred_masks.reshape(len(pred_masks), cells).astype(np.float64)  # (D, YX)
+    inter = complete @ pred.T  # (M, D)
+    union = complete.sum(1)[:, None] + pred.sum(1)[None, :] - inter
+    return inter, np.divide(inter, union, out=np.zeros_like(inter), where=union > 0)
+
+
+def _assign(iou: Float[np.ndarray, "M D"]) -> tuple[np.ndarray, np.ndarray]:
+    """Maximum-IoU one-to-one assignment; pairs that do not overlap are dropped."""
+    if not iou.size:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    rows, cols = linear_sum_assignment(iou, maximize=True)
+    keep = iou[rows, cols] > 0
+    return rows[keep], cols[keep]
+
+
+def footprint_ious(
+    complete_masks: Bool[np.ndarray, "M Y X"], pred_masks: Bool[np.ndarray, "D Y X"]
+) -> Float[np.ndarray, " M"]:
+    """IoU of each complete footprint with its predicted mask (maximum-IoU assignment; 0 when
+    no prediction is assigned to it)."""
+    _, iou = _overlaps(complete_masks, pred_masks)
+    rows, cols = _assign(iou)
+    matched = np.zeros(len(complete_masks))
+    matched[rows] = iou[rows, cols]
+    return matched
+
+
+@dataclass(frozen=True, kw_only=True)
+class VisibilityBin:
+    """The vehicles whose visible fraction lies in ``[low, high)``, and how well they are
+    completed."""
+
+    low: float
+    high: float
+    count: int
+    mean_iou: float  # NaN for an empty bin
+    median_iou: float
+    share_iou_80: float  # fraction of the bin's vehicles predicted with IoU >= 0.8
+
+
+def iou_by_visibility(
+    visibility: Float[np.ndarray, " K"],
+    iou: Float[np.ndarray, " K"],
+    edges: Sequence[float] = HISTOGRAM_EDGES,
+) -> list[VisibilityBin]:
+    """Footprint IoU against the visible fraction, in bins (§3.3 claim; the last bin takes >= 1)."""
+    visibility = np.clip(np.asarray(visibility, dtype=np.float64), edges[0], edges[-1])
+    iou = np.asarray(iou, dtype=np.float64)
+    index = np.clip(np.searchsorted(edges, visibility, side="right") - 1, 0, len(edges) - 2)
+    bins = []
+    for b, (low, high) in enumerate(itertools.pairwise(edges)):
+        values = iou[index == b]
+        empty = values.size == 0
+        bins.append(
+            VisibilityBin(
+                low=round(float(low), 9),  # linspace's 0.30000000000000004 -> 0.3
+                high=round(float(high), 9),
+                count=int(values.size),
+                mean_iou=float("nan") if empty else float(values.mean()),
+                median_iou=float("nan") if empty else float(np.median(values)),
+                share_iou_80=float("nan") if empty else float((values >= 0.8).mean()),
+            )
+        )
+    return bins

@@ -4,7 +4,8 @@
 ground truth and predictions as `FrameRecord`s; ``score_split`` turns them into the paper's numbers:
 BEV mask AP / AP50 / AP70 and mIoU always, and on KITTI-layout data (label files and calibrations
 on disk) the official KITTI BEV and 3D AP of class Car at 0.7 overlap (R40, moderate), with the
-vehicle predictions written as Car and box heights taken from the points under each footprint.
+vehicle predictions written as Car and box heights taken from the points under each footprint; on
+Waymo v2 folders the official vehicle mAP / mAPH at LEVEL_1 and LEVEL_2 (BEV and 3D, IoU 0.7).
 """
 
 from collections.abc import Iterable
@@ -27,6 +28,9 @@ if TYPE_CHECKING:  # the experiment config imports the whole model: only for the
     from torch.utils.data import Dataset
 
     from cowin.data.config import DataConfig
+    from cowin.data.dataset import FrameDataset
+    from cowin.data.frame import Frame
+    from cowin.data.targets import Sample
     from cowin.experiment import ExperimentConfig
 
 
@@ -40,8 +44,12 @@ class SplitPredictions:
 
 
 def autocast(device: torch.device, precision: str) -> torch.autocast:
-    """bf16 autocast on CPU or GPU when asked; a disabled context otherwise."""
-    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16")
+    """bf16 autocast on CPU or GPU when asked (``auto``: where the device has native bf16); a
+    disabled context otherwise."""
+    from cowin.machine import resolve_precision
+
+    enabled = resolve_precision(precision, device) == "bf16"
+    return torch.autocast(device.type, dtype=torch.bfloat16, enabled=enabled)
 
 
 def occupancy(points: np.ndarray, grid: BevGrid) -> np.ndarray:
@@ -62,7 +70,7 @@ def predict_split(
     z_range: tuple[float, float],
     *,
     device: torch.device,
-    precision: str = "fp32",
+    precision: str = "auto",
 ) -> SplitPredictions:
     """Predict every batch (eval mode) and post-process each frame with ``post``."""
     was_training = model.training
@@ -134,11 +142,54 @@ def kitti_scores(split: SplitPredictions, root: Path) -> dict[str, float]:
     }
 
 
-def score_split(split: SplitPredictions, kitti_root: Path | None = None) -> dict[str, float]:
-    """Every metric that fits: the mask metrics, plus KITTI AP when ``kitti_root`` is given."""
+def waymo_scores(
+    split: SplitPredictions, root: Path, *, iou_threshold: float = 0.7
+) -> dict[str, float]:
+    """Waymo vehicle mAP / mAPH (percent) at LEVEL_1 and LEVEL_2, in BEV and 3D (§4.3).
+
+    The ground truth is the official one of the Waymo v2 folder ``root`` (a split folder, or a
+    folder of split folders; `cowin.eval.waymo_truth`): every TYPE_VEHICLE box of each predicted
+    frame (ids ``context/timestamp``) with its stored difficulty and point count, not the BEV
+    targets of ``split.gt``. As in the official metric there is no range cut: a vehicle outside
+    the model's ROI is an FN. Only the predictions of class ``vehicle`` are scored.
+    """
+    from cowin.eval.waymo import waymo_metrics
+    from cowin.eval.waymo_truth import waymo_gt_records
+
+    gt = waymo_gt_records(root, [record.frame_id for record in split.pred])
+    pred = []
+    for record in split.pred:
+        if "vehicle" not in record.class_names:
+            raise ValueError(f"frame {record.frame_id}: no class 'vehicle' to score on Waymo")
+        keep = record.labels == record.class_names.index("vehicle")
+        pred.append(
+            FrameRecord(
+                frame_id=record.frame_id,
+                class_names=("vehicle",),
+                labels=np.zeros(int(keep.sum()), np.int64),
+                scores=record.scores[keep],
+                boxes=record.boxes[keep],
+            )
+        )
+    scores = {}
+    for mode in ("bev", "3d"):
+        (result,) = waymo_metrics(gt, pred, mode=mode, iou_threshold=iou_threshold)
+        for level in (result.level_1, result.level_2):
+            scores[f"waymo_{mode}_map_l{level.level}"] = 100.0 * level.ap
+            scores[f"waymo_{mode}_maph_l{level.level}"] = 100.0 * level.aph
+    return scores
+
+
+def score_split(
+    split: SplitPredictions, kitti_root: Path | None = None, waymo_root: Path | None = None
+) -> dict[str, float]:
+    """Every metric that fits: the mask metrics, plus KITTI AP when ``kitti_root`` is given and
+    Waymo mAP / mAPH when ``waymo_root`` is."""
     scores = mask_scores(split)
     if kitti_root is not None:
         scores |= kitti_scores(split, kitti_root)
+    if waymo_root is not None:
+        scores |= waymo_scores(split, waymo_root)
     return scores
 
 
@@ -147,8 +198,11 @@ def evaluate_on_split(
     cfg: "ExperimentConfig",
     split: str,
     device: torch.device,
+    *,
+    completion: bool = False,
 ) -> dict:
-    """Predict ``split`` of ``cfg.data`` (never augmented) and score it (`cowin evaluate`)."""
+    """Predict ``split`` of ``cfg.data`` (never augmented) and score it (`cowin evaluate`);
+    with ``completion``, also the footprint IoU against the visible fraction (§3.3)."""
     from cowin.data.dataset import build_dataset
     from cowin.model import bev_grid
 
@@ -162,10 +216,59 @@ def evaluate_on_split(
         seed=cfg.train.seed,
         augmented=False,
     )
-    predictions, metrics = predict_and_score(
-        model.to(device), first_frames(dataset, cfg.data.val_frames), cfg, device
-    )
-    return {"split": split, "frames": len(predictions.gt), "metrics": metrics}
+    chosen = first_frames(dataset, cfg.data.val_frames)
+    if not completion:
+        predictions, metrics = predict_and_score(model.to(device), chosen, cfg, device)
+        return {"split": split, "frames": len(predictions.gt), "metrics": metrics}
+    samples, visible = samples_with_visibility(dataset, len(chosen))
+    predictions, metrics = predict_and_score(model.to(device), samples, cfg, device)
+    report = {"split": split, "frames": len(predictions.gt), "metrics": metrics}
+    return report | {"completion": completion_scores(predictions, visible)}
+
+
+def sample_visibility(frame: "Frame", sample: "Sample") -> np.ndarray:
+    """The visible fraction (observed / complete footprint area, §3.3) of each target of the
+    un-augmented ``sample`` of ``frame``; NaN where the frame does not know it."""
+    by_box = {instance.box.tobytes(): instance.visibility for instance in frame.instances}
+    found = [by_box.get(np.asarray(box).tobytes()) for box in sample.boxes]
+    return np.array([np.nan if v is None else v for v in found], dtype=np.float64)  # (M,)
+
+
+def samples_with_visibility(
+    dataset: "FrameDataset", count: int
+) -> tuple[list["Sample"], list[np.ndarray]]:
+    """The first ``count`` samples and their targets' visible fractions (one pass over frames)."""
+    from cowin.data.targets import labelled_cloud, to_sample
+
+    samples, visible = [], []
+    for index in range(count):
+        frame = dataset.frames[index]
+        cloud = labelled_cloud(frame, dataset.targets, view_only_labels=dataset.view_only_labels)
+        sample = to_sample(cloud, dataset.roi, dataset.grid, dataset.targets)
+        samples.append(sample)
+        visible.append(sample_visibility(frame, sample))
+    return samples, visible
+
+
+def completion_scores(split: SplitPredictions, visible: list[np.ndarray]) -> dict:
+    """Footprint IoU of every target with its prediction against its visible fraction, per 10 %
+    bin, plus the share of vehicles at least 30 % visible that reach IoU >= 0.8 (issue 10)."""
+    from cowin.eval.completion import footprint_ious, iou_by_visibility
+
+    ious = [
+        footprint_ious(gt.masks, pred.masks) for gt, pred in zip(split.gt, split.pred, strict=True)
+    ]
+    iou, visibility = np.concatenate([np.zeros(0), *ious]), np.concatenate([np.zeros(0), *visible])
+    known = ~np.isnan(visibility)
+    iou, visibility = iou[known], visibility[known]
+    seen = visibility >= 0.3
+    return {
+        "vehicles": int(known.sum()),
+        "unknown_visibility": int((~known).sum()),
+        "mean_iou_visible_30": float(iou[seen].mean()) if seen.any() else float("nan"),
+        "share_iou_80_visible_30": float((iou[seen] >= 0.8).mean()) if seen.any() else float("nan"),
+        "bins": [vars(b) for b in iou_by_visibility(visibility, iou)],
+    }
 
 
 def first_frames(dataset: "Dataset", limit: int) -> "Dataset":
@@ -201,7 +304,15 @@ def predict_and_score(
         device=device,
         precision=cfg.train.precision,
     )
-    return split, (score_split(split, kitti_layout_root(cfg.data)) if split.gt else {})
+    roots = kitti_layout_root(cfg.data), waymo_layout_root(cfg.data)
+    return split, (score_split(split, *roots) if split.gt else {})
+
+
+def waymo_layout_root(data: "DataConfig") -> Path | None:
+    """The dataset folder when it is a Waymo v2 folder (then Waymo mAP / mAPH are scored)."""
+    from cowin.data.dataset import resolved_format
+
+    return Path(data.root) if resolved_format(data) == "waymo" else None
 
 
 def kitti_layout_root(data: "DataConfig") -> Path | None:

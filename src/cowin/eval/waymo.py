@@ -22,8 +22,18 @@ A re-implementation of the official C++ metric (``formats.md`` §3.8; WOD ``metr
 
 IoU is `cowin.geometry.bev_iou` (Waymo's TYPE_2D: x, y, length, width, heading) in mode ``"bev"``
 and `cowin.geometry.iou_3d` (TYPE_3D, the leaderboard setting) in mode ``"3d"``.
+
+`waymo_range_metrics` is the official RANGE breakdown (WOD ``breakdown_generator.cc``,
+``BreakdownGeneratorRange``): per class, the bands [0, 30), [30, 50) and [50, +inf) metres of the
+distance of the box centre from the origin of the frame (the vehicle frame: from the SDC). WOD
+takes the 3D distance, ``sqrt(x^2 + y^2 + z^2)`` of the centre, not the distance in the x-y
+plane; a box without a height (NaN z: BEV-only predictions) is ranged by x and y alone. GT and
+predictions are each put in the band of their own centre and matched only within it (the RANGE
+generator keeps WOD's default ``ShardsForMatching``), so a prediction at 29.9 m for a GT at 30.1 m
+is an FP in one band and the GT an FN in the other.
 """
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from itertools import pairwise
@@ -40,6 +50,11 @@ Mode = Literal["bev", "3d"]
 SCORE_CUTOFFS = np.linspace(0.0, 1.0, 101)
 RECALL_DELTA = 0.05
 LEVEL_1, LEVEL_2 = 1, 2
+RANGE_BANDS: tuple[tuple[str, float, float], ...] = (  # WOD's shard names, metres
+    ("[0, 30)", 0.0, 30.0),
+    ("[30, 50)", 30.0, 50.0),
+    ("[50, +inf)", 50.0, math.inf),
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -64,6 +79,7 @@ class WaymoClassResult:
     iou_threshold: float
     level_1: LevelMetrics
     level_2: LevelMetrics
+    range_band: str | None = None  # a `RANGE_BANDS` name; None: every range (OBJECT_TYPE)
 
 
 def heading_accuracy(
@@ -130,6 +146,20 @@ def average_precision(
     return float(sum(0.5 * (r0 - r1) * (p0 + p1) for (p0, r0), (p1, r1) in pairwise(curve)))
 
 
+def box_ranges(boxes: Float[np.ndarray, "M 7"]) -> Float[np.ndarray, " M"]:
+    """Distance of each box centre from the origin, as WOD's RANGE breakdown takes it (3D;
+    x and y alone where z is unknown)."""
+    z = np.where(np.isfinite(boxes[:, 2]), boxes[:, 2], 0.0)
+    return np.sqrt(boxes[:, 0] ** 2 + boxes[:, 1] ** 2 + z**2)
+
+
+def _in_band(boxes: Float[np.ndarray, "M 7"], band: tuple[float, float] | None) -> np.ndarray:
+    if band is None:
+        return np.ones(len(boxes), bool)
+    distance = box_ranges(boxes)
+    return (distance >= band[0]) & (distance < band[1])
+
+
 def _pairwise_iou(pred: np.ndarray, gt: np.ndarray, mode: Mode) -> np.ndarray:
     if mode == "bev":
         return bev_iou(pred[:, [0, 1, 3, 4, 6]], gt[:, [0, 1, 3, 4, 6]])
@@ -137,12 +167,18 @@ def _pairwise_iou(pred: np.ndarray, gt: np.ndarray, mode: Mode) -> np.ndarray:
 
 
 def _frame_counts(
-    pred: FrameRecord, gt: FrameRecord, label: int, mode: Mode, threshold: float
+    pred: FrameRecord,
+    gt: FrameRecord,
+    label: int,
+    mode: Mode,
+    threshold: float,
+    band: tuple[float, float] | None = None,
 ) -> np.ndarray:
-    """Counts ``(S, 5)`` = TP, FP, FN at LEVEL_1, FN at LEVEL_2, sum ha, one row per cutoff."""
+    """Counts ``(S, 5)`` = TP, FP, FN at LEVEL_1, FN at LEVEL_2, sum ha, one row per cutoff
+    (with ``band``, only the GT and predictions whose centres lie in it)."""
     keep, level = gt_levels(gt.num_points, gt.difficulty, gt.num_instances)
-    gt_sel = np.flatnonzero(keep & (gt.labels == label))
-    pred_sel = np.flatnonzero(pred.labels == label)
+    gt_sel = np.flatnonzero(keep & (gt.labels == label) & _in_band(gt.boxes, band))
+    pred_sel = np.flatnonzero((pred.labels == label) & _in_band(pred.boxes, band))
     pred_sel = pred_sel[np.argsort(-pred.scores[pred_sel], kind="stable")]
     scores = pred.scores[pred_sel]
     nlz = np.zeros(len(pred_sel), bool) if pred.overlap_nlz is None else pred.overlap_nlz[pred_sel]
@@ -192,6 +228,40 @@ def _level_metrics(counts: np.ndarray, level: int, num_gt: int) -> LevelMetrics:
     )
 
 
+def _class_result(
+    gt: Sequence[FrameRecord],
+    pred: Sequence[FrameRecord],
+    label: int,
+    mode: Mode,
+    iou_threshold: float,
+    band: tuple[str, float, float] | None = None,
+) -> WaymoClassResult:
+    """LEVEL_1 and LEVEL_2 of class ``label`` over all frames (in one range band if given)."""
+    limits = None if band is None else band[1:]
+    counts = sum(
+        _frame_counts(p, g, label, mode, iou_threshold, limits)
+        for g, p in zip(gt, pred, strict=True)
+    )
+    num_gt = np.zeros(2, np.int64)  # GT that can be FNs at LEVEL_1, LEVEL_2
+    for frame in gt:
+        keep, level = gt_levels(frame.num_points, frame.difficulty, frame.num_instances)
+        selected = level[keep & (frame.labels == label) & _in_band(frame.boxes, limits)]
+        num_gt += [(selected <= LEVEL_1).sum(), len(selected)]
+    return WaymoClassResult(
+        class_name=gt[0].class_names[label],
+        mode=mode,
+        iou_threshold=iou_threshold,
+        level_1=_level_metrics(counts, LEVEL_1, int(num_gt[0])),
+        level_2=_level_metrics(counts, LEVEL_2, int(num_gt[1])),
+        range_band=None if band is None else band[0],
+    )
+
+
+def _check_frames(gt: Sequence[FrameRecord], pred: Sequence[FrameRecord]) -> None:
+    if len(gt) != len(pred) or not gt:
+        raise ValueError("waymo_metrics needs the same non-zero number of GT and prediction frames")
+
+
 def waymo_metrics(
     gt: Sequence[FrameRecord],
     pred: Sequence[FrameRecord],
@@ -200,25 +270,22 @@ def waymo_metrics(
     iou_threshold: float = 0.7,
 ) -> list[WaymoClassResult]:
     """mAP/mAPH per class of the GT's class list (paired frames; IoU threshold 0.7 = vehicles)."""
-    if len(gt) != len(pred) or not gt:
-        raise ValueError("waymo_metrics needs the same non-zero number of GT and prediction frames")
-    results = []
-    for label, name in enumerate(gt[0].class_names):
-        counts = sum(
-            _frame_counts(p, g, label, mode, iou_threshold) for g, p in zip(gt, pred, strict=True)
-        )
-        num_gt = np.zeros(3, np.int64)
-        for frame in gt:
-            keep, level = gt_levels(frame.num_points, frame.difficulty, frame.num_instances)
-            selected = level[keep & (frame.labels == label)]
-            num_gt += [0, (selected <= LEVEL_1).sum(), len(selected)]
-        results.append(
-            WaymoClassResult(
-                class_name=name,
-                mode=mode,
-                iou_threshold=iou_threshold,
-                level_1=_level_metrics(counts, LEVEL_1, int(num_gt[1])),
-                level_2=_level_metrics(counts, LEVEL_2, int(num_gt[2])),
-            )
-        )
-    return results
+    _check_frames(gt, pred)
+    labels = range(len(gt[0].class_names))
+    return [_class_result(gt, pred, label, mode, iou_threshold) for label in labels]
+
+
+def waymo_range_metrics(
+    gt: Sequence[FrameRecord],
+    pred: Sequence[FrameRecord],
+    *,
+    mode: Mode = "bev",
+    iou_threshold: float = 0.7,
+) -> list[WaymoClassResult]:
+    """The RANGE breakdown (module docstring): per class, one result per band of `RANGE_BANDS`."""
+    _check_frames(gt, pred)
+    return [
+        _class_result(gt, pred, label, mode, iou_threshold, band)
+        for label in range(len(gt[0].class_names))
+        for band in RANGE_BANDS
+    ]

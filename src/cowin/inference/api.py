@@ -27,6 +27,10 @@ from cowin.inference.heights import boxes_with_heights
 from cowin.inference.postprocess import postprocess
 from cowin.structures import PointBatch, Predictions
 
+REPO = Path(__file__).resolve().parents[3]
+# Weights only (no optimizer state), with its model card: docs/model-card.md (issue 10).
+SHIPPED_CHECKPOINT = REPO / "checkpoints" / "cowin_synthetic.pt"
+
 if TYPE_CHECKING:  # the experiment config imports the whole model: only for the annotation
     from cowin.experiment import ExperimentConfig
 
@@ -95,13 +99,14 @@ class Predictor:
         cfg: "ExperimentConfig",
         *,
         device: str = "cpu",
-        precision: str = "fp32",
+        precision: str = "auto",
         trained: bool = True,
         source: str = "",
     ) -> None:
         from cowin.model import bev_grid
 
-        self.device, self.precision = resolve_device(device), check_precision(precision)
+        self.device = resolve_device(device)
+        self.precision = check_precision(precision, self.device)
         self.model = model.to(self.device).eval()
         self.cfg, self.grid = cfg, bev_grid(cfg.model)
         self.class_names = cfg.targets.class_names
@@ -166,23 +171,36 @@ def resolve_device(device: str) -> torch.device:
     return torch.device(device)
 
 
-def check_precision(precision: str) -> Precision:
-    if precision not in ("fp32", "bf16"):
-        raise CowinError(f"precision must be 'fp32' or 'bf16', got {precision!r}")
-    return precision  # type: ignore[return-value]
+def check_precision(precision: str, device: torch.device) -> Precision:
+    """``fp32``, ``bf16``, or ``auto`` resolved for ``device`` (bf16 only where it is native)."""
+    from cowin.machine import resolve_precision
+
+    if precision not in ("auto", "fp32", "bf16"):
+        raise CowinError(f"precision must be 'auto', 'fp32' or 'bf16', got {precision!r}")
+    return resolve_precision(precision, device)
+
+
+def shipped_checkpoint() -> Path:
+    """The checkpoint that ships in the repository (`cowin predict` without ``--checkpoint``)."""
+    if not SHIPPED_CHECKPOINT.is_file():
+        raise CowinError(
+            f"{SHIPPED_CHECKPOINT}: no shipped checkpoint here (a clone of the repository holds "
+            "it; pass --checkpoint to use another)"
+        )
+    return SHIPPED_CHECKPOINT
 
 
 def load(
     checkpoint: str | Path,
     device: str = "cpu",
-    precision: str = "fp32",
+    precision: str = "auto",
     *,
     overrides: Sequence[str] = (),
 ) -> Predictor:
     """A `Predictor` from a checkpoint of ``cowin train`` or a weights-only file.
 
-    ``device``: ``"cpu"`` or ``"cuda"``; ``precision``: ``"fp32"`` or ``"bf16"`` (autocast; the
-    weights stay fp32).
+    ``device``: ``"cpu"`` or ``"cuda"``; ``precision``: ``"auto"`` (bf16 where the device has it
+    natively), ``"fp32"`` or ``"bf16"`` (autocast; the weights stay fp32).
 
     ``overrides`` change what does not touch the weights, e.g.
     ``["postprocess.score_threshold=0.3"]``. A file that is not a Co-Win checkpoint, or whose
@@ -197,7 +215,7 @@ def load(
     return Predictor(model, cfg, device=device, precision=precision, source=str(path))
 
 
-def untrained(cfg: "ExperimentConfig", device: str = "cpu", precision: str = "fp32") -> Predictor:
+def untrained(cfg: "ExperimentConfig", device: str = "cpu", precision: str = "auto") -> Predictor:
     """A `Predictor` of a freshly initialised model (seeded): for demos before training."""
     from cowin.model import build_model
 

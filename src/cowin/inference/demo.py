@@ -16,11 +16,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from cowin.errors import CowinError
-from cowin.inference.api import Predictor, ScanDetections
+from cowin.inference.api import REPO, SHIPPED_CHECKPOINT, Predictor, ScanDetections
 from cowin.inference.outputs import PredictionWriter
 
-REPO = Path(__file__).resolve().parents[3]
-SHIPPED_CHECKPOINT = REPO / "checkpoints" / "cowin_synthetic.pt"
 UNTRAINED_CONFIG = REPO / "configs" / "synthetic.yaml"
 DEMO_SEED = 2026  # the street's seed: the same scene on every machine
 STREET_ID = "000000"

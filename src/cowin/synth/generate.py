@@ -5,10 +5,11 @@ are byte-identical whatever the number of worker processes. Scans stream to disk
 so memory stays flat however many scans are generated.
 
 A killed run must not leave a folder that looks complete: every file is written atomically
-(`cowin.files.write_atomic`), the marker ``cowin-generate.json`` says ``finished: false`` from the
-start and ``true`` only after the last file (the loaders refuse a folder whose marker says
-otherwise, `cowin.files.require_finished`), and worker processes die with their parent (Linux's
-``PR_SET_PDEATHSIG``) and are terminated when it is interrupted.
+(`cowin.files.write_atomic`; a Waymo segment's Parquet files are staged and renamed into place
+once whole, `cowin.synth.waymo_writer`), the marker ``cowin-generate.json`` says
+``finished: false`` from the start and ``true`` only after the last file (the loaders refuse a
+folder whose marker says otherwise, `cowin.files.require_finished`), and worker processes die with
+their parent (Linux's ``PR_SET_PDEATHSIG``) and are terminated when it is interrupted.
 """
 
 import ctypes
@@ -25,15 +26,28 @@ from typing import Literal
 from cowin.errors import CowinError
 from cowin.files import write_marker
 from cowin.synth.sequence import SynthConfig, generate_sequence
+from cowin.synth.waymo_writer import (
+    COMPONENTS,
+    MAX_FRAMES,
+    MAX_SEGMENTS,
+    STAGING,
+    WaymoRigConfig,
+    write_waymo_segment,
+)
 from cowin.synth.writers import SemanticKittiWriter, write_kitti_scan, write_kitti_splits
 
-Format = Literal["kitti", "semantickitti"]
-_OWNED = {"kitti": ("training", "ImageSets"), "semantickitti": ("sequences",)}
+Format = Literal["kitti", "semantickitti", "waymo"]
+_OWNED = {
+    "kitti": ("training", "ImageSets"),
+    "semantickitti": ("sequences",),
+    "waymo": (*COMPONENTS, STAGING),
+}
 
 
 @dataclass(frozen=True, kw_only=True)
 class GenerateJob:
-    """What to generate: ``scenes`` scenes of ``scans`` scans each (KITTI: frames numbered on)."""
+    """What to generate: ``scenes`` scenes of ``scans`` scans each (KITTI: frames numbered on;
+    Waymo: segments of frames, seen by ``rig``)."""
 
     format: Format
     out: Path
@@ -41,12 +55,20 @@ class GenerateJob:
     scans: int
     seed: int
     config: SynthConfig = field(default_factory=SynthConfig)
+    rig: WaymoRigConfig = field(default_factory=WaymoRigConfig)
 
     def check(self) -> None:
+        waymo = self.format == "waymo"
         if self.scenes < 1:
-            raise CowinError(f"the number of scenes/sequences must be >= 1, got {self.scenes}")
+            counted = "--segments" if waymo else "the number of scenes/sequences"
+            raise CowinError(f"{counted} must be >= 1, got {self.scenes}")
         if self.scans < 1:
-            raise CowinError(f"--scans-per-sequence must be >= 1, got {self.scans}")
+            option = "--frames-per-segment" if waymo else "--scans-per-sequence"
+            raise CowinError(f"{option} must be >= 1, got {self.scans}")
+        if waymo and self.scenes > MAX_SEGMENTS:
+            raise CowinError(f"at most {MAX_SEGMENTS} Waymo segments, {self.scenes} asked")
+        if waymo and self.scans > MAX_FRAMES:
+            raise CowinError(f"at most {MAX_FRAMES} frames per Waymo segment, {self.scans} asked")
         if self.format == "semantickitti" and self.scenes > 100:
             raise CowinError(f"SemanticKITTI sequences are numbered 00-99; {self.scenes} asked")
         if self.format == "kitti" and self.scenes * self.scans > 1_000_000:
@@ -76,6 +98,10 @@ def prepare_output(out: Path, fmt: Format, overwrite: bool) -> None:
 def write_scene(job: GenerateJob, index: int, on_scan: Callable[[], None] | None = None) -> int:
     """Generate and write scene ``index``; returns the number of scans written."""
     count = 0
+    if job.format == "waymo":
+        return write_waymo_segment(
+            job.out, job.seed, index, job.scans, job.config, job.rig, on_frame=on_scan
+        )
     if job.format == "kitti":
         for k, scan in enumerate(generate_sequence(job.seed, index, job.scans, job.config)):
             write_kitti_scan(job.out, f"{index * job.scans + k:06d}", scan)
@@ -152,5 +178,7 @@ def generate_dataset(job: GenerateJob, *, workers: int = 1, progress: bool = Tru
             _write_in_pool(job, workers, on_scene)
     if job.format == "kitti":
         write_kitti_splits(job.out, [f"{i:06d}" for i in range(total)], job.scans)
+    if job.format == "waymo":
+        (job.out / STAGING).rmdir()  # every segment moved its files into place
     write_marker(job.out, finished=True, written=written, **details)  # last
     return written

@@ -21,7 +21,8 @@ class TrainConfig:
     warmup_steps: int = 200
     min_lr_ratio: float = 0.01  # the cosine decays to lr * min_lr_ratio
     clip_grad_norm: float = 0.1  # 0 turns clipping off (Mask2Former: 0.01 full model)
-    precision: Literal["fp32", "bf16"] = "fp32"  # autocast dtype on CPU and GPU
+    # autocast dtype on CPU and GPU; auto: bf16 only where the device has it natively (issue 11)
+    precision: Literal["auto", "fp32", "bf16"] = "auto"
     seed: int = 0
     threads: int = 0  # torch threads per process (0: the cores available / processes)
     log_every: int = 10

@@ -1,0 +1,285 @@
+"""docs/results.md from the JSON files of ``experiments/results.py`` (and nothing else).
+
+Every number in the page is read from a file in ``docs/results/``; a row whose file does not exist
+says "not run". The plots (learning curves, footprint IoU against visibility) are drawn from the
+same files.
+"""
+
+import json
+import math
+from pathlib import Path
+
+# (JSON name, the row's label, its config) in the order of the paper's Table 4 (§4.4)
+MODELS = (
+    ("baseline", "PointPillars + ResNet-50 (baseline)", "configs/results/baseline_cpu.yaml"),
+    ("afn", "+ AFN", "configs/results/afn_cpu.yaml"),
+    ("spcn", "+ AFN + SPCN", "configs/results/spcn_cpu.yaml"),
+    ("ggit", "+ AFN + SPCN + GGIT (encoder, backbone)", "configs/results/ggit_cpu.yaml"),
+    ("cowin", "Co-Win (full)", "configs/kitti_cpu.yaml"),
+    (
+        "masked_attention",
+        "Co-Win, masked attention on",
+        "configs/results/masked_attention_cpu.yaml",
+    ),
+    (
+        "no_cpe",
+        "Co-Win, window position term off (literal paper)",
+        "configs/results/no_cpe_cpu.yaml",
+    ),
+    ("baseline_seed1", "baseline, seed 1", "configs/results/baseline_cpu.yaml"),
+    ("cowin_seed1", "Co-Win (full), seed 1", "configs/kitti_cpu.yaml"),
+)
+LABELS = {name: label for name, label, _ in MODELS}
+COLOURS = {name: f"C{k}" for k, (name, _, _) in enumerate(MODELS)}  # one colour per row, every plot
+
+
+def _load(folder: Path, name: str) -> dict | None:
+    path = folder / f"{name}.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _num(value: float | None, digits: int = 1) -> str:
+    return (
+        "n/a"
+        if value is None or (isinstance(value, float) and math.isnan(value))
+        else (f"{value:.{digits}f}")
+    )
+
+
+def _machine(info: dict) -> str:
+    bf16 = ", ".join(info.get("cpu_bf16") or []) or "no native bf16"
+    return f"{info['cpu']} ({bf16}), torch {info['torch']}, {info['threads']} thread(s)"
+
+
+ALL = tuple(name for name, _, _ in MODELS)
+
+
+def training_table(folder: Path, models: tuple[str, ...] = ALL) -> list[str]:
+    lines = [
+        "| row | config | steps | batch | seed | wall time | machine | best val mask AP50 (step) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name, label, _ in MODELS:
+        run = _load(folder, f"train_{name}") if name in models else None
+        if run is None:
+            continue
+        s = run["summary"]
+        batch = next(
+            (ln.split(":")[1].strip() for ln in run["config"].splitlines()
+             if ln.strip().startswith("batch_size:")), "?"
+        )  # fmt: skip
+        lines.append(
+            f"| {label} | `{run['config_file']}` | {s['step']} | {batch} | {s['seed']} "
+            f"| {s['seconds'] / 60:.0f} min | {_machine(s['machine'])} "
+            f"| {_num(s['best_value'])} ({s['best_step']}) |"
+        )
+    return lines
+
+
+def val_table(folder: Path, models: tuple[str, ...] = ALL) -> list[str]:
+    lines = [
+        "| row | mask AP | mask AP50 | mask AP70 | mIoU | vehicle IoU | GT | predictions | JSON |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name, label, _ in MODELS:
+        if name not in models:
+            continue
+        result = _load(folder, f"val_{name}")
+        if result is None:
+            lines.append(f"| {label} | not run | | | | | | | |")
+            continue
+        m = result["metrics"]
+        lines.append(
+            f"| {label} | {_num(m['mask_ap'])} | {_num(m['mask_ap50'])} | {_num(m['mask_ap70'])} "
+            f"| {_num(m['miou'])} | {_num(m['iou_vehicle'])} | {m['num_gt']:.0f} "
+            f"| {m['num_pred']:.0f} | `docs/results/val_{name}.json` |"
+        )
+    return lines
+
+
+def kitti_table(folder: Path, prefix: str, models: tuple[str, ...]) -> list[str]:
+    lines = [
+        "| row | overlap | BEV easy | BEV moderate | BEV hard | 3D easy | 3D moderate | 3D hard |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for name in models:
+        result = _load(folder, f"{prefix}_{name}")
+        if result is None:
+            lines.append(f"| {LABELS[name]} | not run | | | | | | |")
+            continue
+        scores = result["kitti"] if prefix == "real" else result
+        for overlap in ("0.7", "0.5"):
+            car = scores[f"overlap_{overlap}"]
+            cells = " | ".join(_num(v, 2) for metric in ("bev", "3d") for v in car[metric]["R40"])
+            lines.append(f"| {LABELS[name]} | {overlap} | {cells} |")
+    return lines
+
+
+def completion_table(folder: Path, models: tuple[str, ...]) -> list[str]:
+    found = {name: _load(folder, f"val_{name}") for name in models}
+    found = {name: r["completion"] for name, r in found.items() if r and "completion" in r}
+    if not found:
+        return ["not run"]
+    header = "| visible fraction | " + " | ".join(
+        f"{LABELS[n]}: vehicles | mean IoU | IoU >= 0.8" for n in found
+    )
+    lines = [header + " |", "|---" * (1 + 3 * len(found)) + "|"]
+    first = next(iter(found.values()))
+    for b, edge in enumerate(first["bins"]):
+        cells = []
+        for done in found.values():
+            row = done["bins"][b]
+            cells += [str(row["count"]), _num(row["mean_iou"], 3), _num(100 * row["share_iou_80"])
+                      + "%" if row["count"] else "n/a"]  # fmt: skip
+        lines.append(f"| {edge['low']:.0%}-{edge['high']:.0%} | " + " | ".join(cells) + " |")
+    summary = [
+        "| **>= 30 % visible** | " + " | ".join(
+            f"{done['vehicles']} known | {_num(done['mean_iou_visible_30'], 3)} "
+            f"| {_num(100 * done['share_iou_80_visible_30'])}%"
+            for done in found.values()
+        ) + " |"
+    ]  # fmt: skip
+    return lines + summary
+
+
+def real_masks_table(folder: Path, models: tuple[str, ...]) -> list[str]:
+    lines = [
+        "| row | scans | GT | predictions | mask AP50 | mask AP | vehicle IoU |",
+        "|---" * 7 + "|",
+    ]
+    for name in models:
+        result = _load(folder, f"real_{name}")
+        if result is None:
+            lines.append(f"| {LABELS[name]} | not run | | | | | |")
+            continue
+        m = result["semantickitti_masks"]
+        o = m["overall"]
+        lines.append(
+            f"| {LABELS[name]} | {m['frames']} | {o['num_gt']} | {o['num_pred']} "
+            f"| {_num(100 * o['AP50'])} | {_num(100 * o['AP'])} "
+            f"| {_num(m['miou']['iou_vehicle'])} |"
+        )
+    return lines
+
+
+def _metric(folder: Path, name: str, key: str) -> float | None:
+    result = _load(folder, f"val_{name}")
+    return None if result is None else result["metrics"][key]
+
+
+def targets_table(folder: Path) -> list[str]:
+    """Issue 10's targets, each checked against the JSON files."""
+    ap50, ap70 = _metric(folder, "cowin", "mask_ap50"), _metric(folder, "cowin", "mask_ap70")
+    base70 = _metric(folder, "baseline", "mask_ap70")
+    done = (_load(folder, "val_cowin") or {}).get("completion")
+    completion = None if done is None else done["mean_iou_visible_30"]
+    margin = None if ap70 is None or base70 is None else ap70 - base70
+
+    def verdict(value: float | None, goal: float) -> str:
+        return "not measured" if value is None else ("met" if value >= goal else "missed")
+
+    return [
+        "| target | measured | verdict |",
+        "|---|---|---|",
+        f"| Co-Win mask AP50 >= 85 | {_num(ap50)} | {verdict(ap50, 85.0)} |",
+        f"| Co-Win mask AP70 >= baseline + 5 | {_num(margin)} | {verdict(margin, 5.0)} |",
+        f"| mean footprint IoU >= 0.8 for vehicles >= 30 % visible | {_num(completion, 3)} "
+        f"| {verdict(completion, 0.8)} |",
+    ]
+
+
+def plot_curves(folder: Path, out: Path) -> bool:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = {name: _load(folder, f"train_{name}") for name, _, _ in MODELS}
+    runs = {name: run for name, run in runs.items() if run}
+    if not runs:
+        return False
+    figure, (loss_ax, ap_ax) = plt.subplots(1, 2, figsize=(10, 3.6))
+    for name, run in runs.items():
+        losses = run["train_loss_every_50"]
+        loss_ax.plot(
+            [r["step"] for r in losses], [r["loss"] for r in losses],
+            color=COLOURS[name], label=LABELS[name],
+        )  # fmt: skip
+        rows = run["validation"]
+        ap_ax.plot(
+            [r["step"] for r in rows], [r["mask_ap50"] for r in rows], "o-", label=LABELS[name]
+        )
+    loss_ax.set(xlabel="step", ylabel="training loss (all layers)", title="training loss")
+    ap_ax.set(xlabel="step", ylabel="mask AP50 (%)", title="val mask AP50 (50 scenes)")
+    for ax in (loss_ax, ap_ax):
+        ax.grid(alpha=0.3), ax.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(out, dpi=110)
+    plt.close(figure)
+    return True
+
+
+def plot_completion(folder: Path, models: tuple[str, ...], out: Path) -> bool:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    found = {n: _load(folder, f"val_{n}") for n in models}
+    found = {n: r["completion"] for n, r in found.items() if r and "completion" in r}
+    if not found:
+        return False
+    figure, ax = plt.subplots(figsize=(5.5, 3.6))
+    for name, done in found.items():
+        bins = [b for b in done["bins"] if b["count"]]
+        centres = [(b["low"] + b["high"]) / 2 for b in bins]
+        ax.plot(
+            centres, [b["mean_iou"] for b in bins], "o-", color=COLOURS[name], label=LABELS[name]
+        )
+    ax.plot([0, 1], [0, 1], ":", color="grey", label="IoU of the visible part alone (about)")
+    ax.axhline(0.8, color="red", lw=0.8, ls="--", label="target 0.8 (>= 30 % visible)")
+    ax.set(xlabel="visible fraction of the footprint", ylabel="IoU with the complete footprint",
+           xlim=(0, 1), ylim=(0, 1), title="boundary completion, synthetic val")  # fmt: skip
+    ax.grid(alpha=0.3), ax.legend(fontsize=7)
+    figure.tight_layout()
+    figure.savefig(out, dpi=110)
+    plt.close(figure)
+    return True
+
+
+def write_report(folder: Path, page: Path) -> None:
+    template = (Path(__file__).with_name("results_template.md")).read_text()
+    pair = ("cowin", "baseline")
+    curves = plot_curves(folder, folder / "curves.png")
+    completion = plot_completion(folder, pair, folder / "completion.png")
+    text = template.format(
+        targets="\n".join(targets_table(folder)),
+        training="\n".join(training_table(folder)),
+        val="\n".join(val_table(folder)),
+        kitti_synthetic="\n".join(kitti_table(folder, "kitti", pair)),
+        completion="\n".join(completion_table(folder, pair)),
+        real_kitti="\n".join(kitti_table(folder, "real", pair)),
+        real_masks="\n".join(real_masks_table(folder, pair)),
+        curves_png="![learning curves](results/curves.png)" if curves else "(no run yet)",
+        completion_png="![footprint IoU against visibility](results/completion.png)"
+        if completion
+        else "(not run)",
+    )
+    page.write_text(text)
+    print(f"wrote {page}")
+    card = page.with_name("model-card.md")
+    main = ("cowin",)
+    card.write_text(
+        Path(__file__)
+        .with_name("model_card_template.md")
+        .read_text()
+        .format(
+            training="\n".join(training_table(folder, main)),
+            val="\n".join(val_table(folder, main)),
+            kitti_synthetic="\n".join(kitti_table(folder, "kitti", main)),
+            completion="\n".join(completion_table(folder, main)),
+            real_kitti="\n".join(kitti_table(folder, "real", main)),
+            real_masks="\n".join(real_masks_table(folder, main)),
+        )
+    )
+    print(f"wrote {card}")

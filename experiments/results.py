@@ -1,0 +1,253 @@
+"""The trained results of issue 10 (§4): every number of docs/results.md comes from here.
+
+Each subcommand runs the repository's own commands (``cowin evaluate``, ``cowin generate``,
+``cowin predict``) as a user would, and writes one JSON file under ``docs/results/`` holding the
+command lines, the numbers, the wall time and the machine; ``report`` then writes
+``docs/results.md`` from those files alone, so a table never holds a number that no file holds.
+
+    python experiments/results.py train   NAME RUN_DIR          # learning curves + summary
+    python experiments/results.py val     NAME CHECKPOINT       # synthetic val: masks, completion
+    python experiments/results.py kitti   NAME CHECKPOINT       # synthetic val as KITTI files
+    python experiments/results.py real    NAME CHECKPOINT       # genuine KITTI + SemanticKITTI
+    python experiments/results.py ship    NAME RUN_DIR          # checkpoints/cowin_synthetic.pt
+    python experiments/results.py report                        # docs/results.md + plots
+
+Synthetic val is scenes 0..199 of the reserved validation seed (``SYNTHETIC_VAL_SEED``), which no
+training run draws from; the same scenes are written in KITTI's layout by ``cowin generate`` for
+the KITTI AP (scene i of the stream is frame i of the folder: both are ``generate_sequence(seed,
+i)``). The genuine scans of ``../shared/data/real`` are never used for training or for choosing
+a threshold.
+"""
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = REPO / "docs" / "results"
+REAL = REPO.parent / "shared" / "data" / "real"
+VAL_SCENES = 200
+VAL_SEED = 2**32 - 1  # cowin.data.config.SYNTHETIC_VAL_SEED (checked in main)
+
+
+def cowin(*args: str) -> str:
+    """Run ``cowin ARGS`` (the installed CLI); its stdout, or exit with its error."""
+    command = [sys.executable, "-m", "cowin", *args]
+    done = subprocess.run(command, capture_output=True, text=True, cwd=REPO)
+    if done.returncode != 0:
+        sys.exit(f"failed ({done.returncode}): {shlex.join(['cowin', *args])}\n{done.stderr}")
+    return done.stdout
+
+
+def cowin_json(*args: str) -> dict:
+    return json.loads(cowin(*args))
+
+
+def machine() -> dict:
+    from cowin.machine import describe
+
+    return describe()
+
+
+def write(name: str, payload: dict) -> Path:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    path = RESULTS / f"{name}.json"
+    path.write_text(json.dumps(payload, indent=2, sort_keys=False) + "\n")
+    print(f"wrote {path.relative_to(REPO)}")
+    return path
+
+
+def line(*args: str) -> str:
+    """The command as a user types it in the repository root (paths inside it made relative)."""
+    shared = f"{REPO.parent}/shared/"
+    return shlex.join(
+        ["cowin", *(arg.replace(f"{REPO}/", "").replace(shared, "../shared/") for arg in args)]
+    )
+
+
+# ------------------------------------------------------------------------------------- train
+def train(name: str, run_dir: Path, config: str) -> None:
+    """The run's summary, its validation rows and its training loss every 50 steps."""
+    rows = [json.loads(text) for text in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    summary = json.loads((run_dir / "summary.json").read_text())
+    losses = [r for r in rows if r.get("kind") == "train" and r["step"] % 50 == 0]
+    write(
+        f"train_{name}",
+        {
+            "run_dir": str(run_dir.relative_to(REPO))
+            if run_dir.is_relative_to(REPO)
+            else str(run_dir),
+            "command": line(
+                "train", "--config", config, "--data", "synthetic", "--out", str(run_dir)
+            ),
+            "config_file": config,
+            "config": (run_dir / "config.yaml").read_text(),
+            "summary": summary,
+            "validation": [r for r in rows if r.get("kind") == "val"],
+            "train_loss_every_50": [
+                {k: r[k] for k in r if k == "step" or k.startswith("loss")} for r in losses
+            ],
+        },
+    )
+
+
+# --------------------------------------------------------------------------------------- val
+def val(name: str, checkpoint: Path, scenes: int) -> None:
+    """Mask AP / AP50 / AP70, mIoU and the footprint IoU against visibility on synthetic val."""
+    args = (
+        "evaluate", "checkpoint", "--checkpoint", str(checkpoint), "--data", "synthetic",
+        "--set", f"data.synthetic.val_scenes={scenes}", "--set", "data.val_frames=0",
+        "--completion", "--json",
+    )  # fmt: skip
+    start = time.perf_counter()
+    report = cowin_json(*args)
+    seconds = time.perf_counter() - start
+    write(
+        f"val_{name}", {"command": line(*args), "seconds": seconds, "machine": machine(), **report}
+    )
+
+
+# ------------------------------------------------------------------------------------- kitti
+def kitti(name: str, checkpoint: Path, scenes: int, work: Path) -> None:
+    """KITTI BEV / 3D AP (R40; 0.7 and, loose, 0.5) of result files on synthetic val."""
+    root = work / "synthetic-val-kitti"
+    generate = ("generate", "--format", "kitti", "--out", str(root), "--seed", str(VAL_SEED),
+                "--scenes", str(scenes))  # fmt: skip
+    if not (root / "training" / "label_2").is_dir():
+        cowin(*generate)
+    out = work / f"pred-{name}"
+    predict = ("predict", "--checkpoint", str(checkpoint), "--format", "kitti", "--root",
+               str(root), "--split", "all", "--out", str(out), "--no-progress")  # fmt: skip
+    start = time.perf_counter()
+    cowin(*predict)
+    scores = kitti_scores(root / "training", out / "kitti")
+    write(
+        f"kitti_{name}",
+        {
+            "commands": [line(*generate), line(*predict), *scores.pop("commands")],
+            "seconds": time.perf_counter() - start,
+            "machine": machine(),
+            "frames": scenes,
+            **scores,
+        },
+    )
+
+
+def kitti_scores(labels: Path, pred_dir: Path) -> dict:
+    """``cowin evaluate kitti`` at the official (0.7) and the loose (0.5) Car overlaps."""
+    strict = ("evaluate", "kitti", "--gt-root", str(labels), "--pred-dir", str(pred_dir),
+              "--classes", "Car", "--allow-missing", "--json")  # fmt: skip
+    loose = (*strict, "--loose")
+    return {
+        "commands": [line(*strict), line(*loose)],
+        "overlap_0.7": cowin_json(*strict)["Car"],
+        "overlap_0.5": cowin_json(*loose)["Car"],
+    }
+
+
+# -------------------------------------------------------------------------------------- real
+def real(name: str, checkpoint: Path, work: Path) -> None:
+    """Sim-to-real: genuine KITTI frames (KITTI AP) and SemanticKITTI scans (mask AP50)."""
+    kitti_root, sk_root = REAL / "kitti", REAL / "semantickitti"
+    out_k, out_s = work / f"real-kitti-{name}", work / f"real-sk-{name}"
+    predict_k = ("predict", "--checkpoint", str(checkpoint), "--format", "kitti", "--root",
+                 str(kitti_root), "--split", "all", "--out", str(out_k),
+                 "--no-progress")  # fmt: skip
+    predict_s = ("predict", "--checkpoint", str(checkpoint), "--format", "semantickitti",
+                 "--root", str(sk_root), "--split", "all", "--out", str(out_s),
+                 "--no-progress")  # fmt: skip
+    masks = ("evaluate", "masks", "--pred", str(out_s / "frames"), "--gt-format",
+             "semantickitti", "--gt-root", str(sk_root), "--split", "all", "--checkpoint",
+             str(checkpoint), "--json")  # fmt: skip
+    start = time.perf_counter()
+    cowin(*predict_k)
+    scores = kitti_scores(kitti_root / "training", out_k / "kitti")
+    cowin(*predict_s)
+    write(
+        f"real_{name}",
+        {
+            "commands": [line(*predict_k), *scores.pop("commands"), line(*predict_s), line(*masks)],
+            "seconds": time.perf_counter() - start,
+            "machine": machine(),
+            "kitti": scores,
+            "semantickitti_masks": cowin_json(*masks),
+        },
+    )
+
+
+# -------------------------------------------------------------------------------------- ship
+def ship(name: str, run_dir: Path) -> None:
+    """The run's last checkpoint (end of the schedule, not chosen on val) as the weights-only file
+    that ships: `cowin.inference.api.SHIPPED_CHECKPOINT`, with its model card inside."""
+    from cowin.data.config import SYNTHETIC_VAL_SEED
+    from cowin.inference.api import SHIPPED_CHECKPOINT
+    from cowin.train import checkpoint as ckpt
+
+    payload = ckpt.load_checkpoint(run_dir / "last.pt", resumable=True)
+    summary = json.loads((run_dir / "summary.json").read_text())
+    cfg = payload["config"]
+    card = {
+        "model": f"Co-Win, {name}: trained on the synthetic world only (never on real scans)",
+        "config": cfg,
+        "train_data": f"synthetic world streamed, seed {cfg['data']['synthetic']['seed']}",
+        "val_data": f"synthetic scenes of seed {SYNTHETIC_VAL_SEED} (never trained on)",
+        "steps": payload["step"],
+        "seed": summary["seed"],
+        "wall_seconds": summary["seconds"],
+        "machine": summary["machine"],
+        "results": "docs/results.md; docs/model-card.md",
+    }
+    ckpt.export_weights(payload, SHIPPED_CHECKPOINT, card)
+    size = SHIPPED_CHECKPOINT.stat().st_size / 2**20
+    print(f"wrote {SHIPPED_CHECKPOINT.relative_to(REPO)} ({size:.1f} MiB, step {payload['step']})")
+
+
+# ------------------------------------------------------------------------------------ report
+def load(name: str) -> dict | None:
+    path = RESULTS / f"{name}.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def main() -> None:
+    from cowin.data.config import SYNTHETIC_VAL_SEED
+
+    assert VAL_SEED == SYNTHETIC_VAL_SEED
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    sub = parser.add_subparsers(dest="what", required=True)
+    for what in ("train", "ship"):
+        p = sub.add_parser(what)
+        p.add_argument("name"), p.add_argument("run_dir", type=Path)
+        if what == "train":
+            p.add_argument("--config", required=True, help="the config the run was started with")
+    for what in ("val", "kitti", "real"):
+        p = sub.add_parser(what)
+        p.add_argument("name"), p.add_argument("checkpoint", type=Path)
+        p.add_argument("--scenes", type=int, default=VAL_SCENES)
+        p.add_argument("--work", type=Path, default=REPO / "runs" / "results")
+    sub.add_parser("report")
+    args = parser.parse_args()
+    for key in ("checkpoint", "run_dir", "work"):
+        if hasattr(args, key):
+            setattr(args, key, getattr(args, key).resolve())
+    if args.what == "train":
+        train(args.name, args.run_dir, args.config)
+    elif args.what == "ship":
+        ship(args.name, args.run_dir)
+    elif args.what == "val":
+        val(args.name, args.checkpoint, args.scenes)
+    elif args.what == "kitti":
+        kitti(args.name, args.checkpoint, args.scenes, args.work)
+    elif args.what == "real":
+        real(args.name, args.checkpoint, args.work)
+    else:
+        from report import write_report  # experiments/report.py
+
+        write_report(RESULTS, REPO / "docs" / "results.md")
+
+
+if __name__ == "__main__":
+    main()
