@@ -162,6 +162,36 @@ def real_masks_table(folder: Path, models: tuple[str, ...]) -> list[str]:
     return lines
 
 
+def waymo_table(folder: Path) -> list[str]:
+    """Vehicle mAP / mAPH (percent, IoU 0.7) on Waymo-layout val, overall and per RANGE band."""
+    result = _load(folder, "waymo_cowin")
+    if result is None:
+        return ["not run"]
+    run = _load(folder, "train_waymo")
+    trained = [] if run is None else [
+        f"Trained {run['summary']['step']} steps, seed {run['summary']['seed']}, in "
+        f"{run['summary']['seconds'] / 60:.0f} min on {_machine(run['summary']['machine'])} "
+        "(`docs/results/train_waymo.json`).",
+        "",
+    ]  # fmt: skip
+    lines = [
+        *trained,
+        "| mode | range | LEVEL_1 mAP | LEVEL_1 mAPH | LEVEL_1 GT | LEVEL_2 mAP | LEVEL_2 mAPH "
+        "| LEVEL_2 GT |",
+        "|---" * 8 + "|",
+    ]
+    for mode, scores in result["by_range"].items():
+        rows = {"all": scores["classes"]["vehicle"], **scores["ranges"]["vehicle"]}
+        for band, levels in rows.items():
+            one, two = levels["LEVEL_1"], levels["LEVEL_2"]
+            lines.append(
+                f"| {mode} | {band} | {_num(one['mAP'], 2)} | {_num(one['mAPH'], 2)} "
+                f"| {one['num_gt']} | {_num(two['mAP'], 2)} | {_num(two['mAPH'], 2)} "
+                f"| {two['num_gt']} |"
+            )
+    return lines
+
+
 def _metric(folder: Path, name: str, key: str) -> float | None:
     result = _load(folder, f"val_{name}")
     return None if result is None else result["metrics"][key]
@@ -260,6 +290,7 @@ def write_report(folder: Path, page: Path) -> None:
         completion="\n".join(completion_table(folder, pair)),
         real_kitti="\n".join(kitti_table(folder, "real", pair)),
         real_masks="\n".join(real_masks_table(folder, pair)),
+        waymo="\n".join(waymo_table(folder)),
         curves_png="![learning curves](results/curves.png)" if curves else "(no run yet)",
         completion_png="![footprint IoU against visibility](results/completion.png)"
         if completion

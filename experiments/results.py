@@ -9,6 +9,7 @@ command lines, the numbers, the wall time and the machine; ``report`` then write
     python experiments/results.py val     NAME CHECKPOINT       # synthetic val: masks, completion
     python experiments/results.py kitti   NAME CHECKPOINT       # synthetic val as KITTI files
     python experiments/results.py real    NAME CHECKPOINT       # genuine KITTI + SemanticKITTI
+    python experiments/results.py waymo   NAME CHECKPOINT       # Waymo-layout val (issue 13)
     python experiments/results.py ship    NAME RUN_DIR          # checkpoints/cowin_synthetic.pt
     python experiments/results.py report                        # docs/results.md + plots
 
@@ -179,6 +180,33 @@ def real(name: str, checkpoint: Path, work: Path) -> None:
     )
 
 
+# ------------------------------------------------------------------------------------- waymo
+def waymo(name: str, checkpoint: Path, root: Path, work: Path) -> None:
+    """Waymo-layout data (issue 13): the val split scored by `cowin evaluate checkpoint` (masks,
+    mAP / mAPH) and, from `cowin predict` files, by `cowin evaluate waymo --by-range`."""
+    check = ("evaluate", "checkpoint", "--checkpoint", str(checkpoint), "--data", str(root),
+             "--json")  # fmt: skip
+    out = work / f"waymo-{name}"
+    predict = ("predict", "--checkpoint", str(checkpoint), "--format", "waymo", "--root",
+               str(root), "--split", "val", "--out", str(out), "--no-progress")  # fmt: skip
+    score = ("evaluate", "waymo", "--pred", str(out / "frames"), "--gt-format", "waymo",
+             "--gt-root", str(root), "--split", "val", "--by-range", "--json")  # fmt: skip
+    start = time.perf_counter()
+    report = cowin_json(*check)
+    cowin(*predict)
+    modes = {mode: cowin_json(*score, "--mode", mode) for mode in ("bev", "3d")}
+    write(
+        f"waymo_{name}",
+        {
+            "commands": [line(*check), line(*predict), line(*score, "--mode", "bev|3d")],
+            "seconds": time.perf_counter() - start,
+            "machine": machine(),
+            "checkpoint_report": report,
+            "by_range": modes,
+        },
+    )
+
+
 # -------------------------------------------------------------------------------------- ship
 def ship(name: str, run_dir: Path) -> None:
     """The run's last checkpoint (end of the schedule, not chosen on val) as the weights-only file
@@ -228,9 +256,13 @@ def main() -> None:
         p.add_argument("name"), p.add_argument("checkpoint", type=Path)
         p.add_argument("--scenes", type=int, default=VAL_SCENES)
         p.add_argument("--work", type=Path, default=REPO / "runs" / "results")
+    p = sub.add_parser("waymo")
+    p.add_argument("name"), p.add_argument("checkpoint", type=Path)
+    p.add_argument("--root", type=Path, default=REPO / "runs" / "waymo-synth")
+    p.add_argument("--work", type=Path, default=REPO / "runs" / "results")
     sub.add_parser("report")
     args = parser.parse_args()
-    for key in ("checkpoint", "run_dir", "work"):
+    for key in ("checkpoint", "run_dir", "work", "root"):
         if hasattr(args, key):
             setattr(args, key, getattr(args, key).resolve())
     if args.what == "train":
@@ -241,6 +273,8 @@ def main() -> None:
         val(args.name, args.checkpoint, args.scenes)
     elif args.what == "kitti":
         kitti(args.name, args.checkpoint, args.scenes, args.work)
+    elif args.what == "waymo":
+        waymo(args.name, args.checkpoint, args.root, args.work)
     elif args.what == "real":
         real(args.name, args.checkpoint, args.work)
     else:

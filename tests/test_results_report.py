@@ -52,3 +52,17 @@ def test_missed_targets_say_so(report, tmp_path: Path) -> None:
     lines = report.targets_table(tmp_path)
     assert "| Co-Win mask AP50 >= 85 | 4.9 | missed |" in lines
     assert any("baseline + 5 | n/a | not measured" in line for line in lines)
+
+
+def test_waymo_table_has_every_range_band(report, tmp_path: Path) -> None:
+    def levels(ap: float) -> dict:
+        return {f"LEVEL_{k}": {"mAP": ap, "mAPH": ap / 2, "num_gt": 10 * k} for k in (1, 2)}
+
+    bands = {"[0, 30)": levels(12.5), "[30, 50)": levels(2.0), "[50, +inf)": levels(0.0)}
+    scores = {"classes": {"vehicle": levels(7.25)}, "ranges": {"vehicle": bands}}
+    (tmp_path / "waymo_cowin.json").write_text(json.dumps({"by_range": {"bev": scores}}))
+    lines = report.waymo_table(tmp_path)
+    assert "| bev | all | 7.25 | 3.62 | 10 | 7.25 | 3.62 | 20 |" in lines
+    assert "| bev | [0, 30) | 12.50 | 6.25 | 10 | 12.50 | 6.25 | 20 |" in lines
+    assert len(lines) == 2 + 4
+    assert report.waymo_table(tmp_path / "none") == ["not run"]
