@@ -5,6 +5,7 @@ Intel with AMX bf16, an AMD EPYC without any native bf16, where bf16 matrix prod
 slower than fp32), so figures are only compared within one run on one machine.
 """
 
+import functools
 import platform
 import warnings
 from pathlib import Path
@@ -16,6 +17,7 @@ if TYPE_CHECKING:
 BF16_FLAGS = ("amx_bf16", "avx512_bf16")
 
 
+@functools.cache  # the CPU does not change; autocast asks on every training step
 def _cpuinfo() -> str:
     try:
         return Path("/proc/cpuinfo").read_text(errors="replace")

@@ -274,8 +274,15 @@ class FrameDataset(Dataset[Sample]):
 
     def labelled(self, index: int) -> LabelledCloud:
         """Frame ``index`` as a labelled cloud, not augmented (also the gt-sampling database's)."""
-        frame = self.frames[index]
+        return self.labelled_frame(self.frames[index])
+
+    def labelled_frame(self, frame: Frame) -> LabelledCloud:
         return labelled_cloud(frame, self.targets, view_only_labels=self.view_only_labels)
+
+    def sample_of(self, frame: Frame) -> Sample:
+        """The un-augmented sample of ``frame`` (one of `frames`), for a caller that also needs
+        the frame itself (`cowin.eval.model_eval.samples_with_visibility`)."""
+        return to_sample(self.labelled_frame(frame), self.roi, self.grid, self.targets)
 
     def __getitem__(self, index: int) -> Sample:
         if not -len(self) <= index < len(self):

@@ -44,6 +44,8 @@ POSE_RETURN1 = "[LiDARPoseComponent].range_image_return1"
 VEHICLE_POSE = "[VehiclePoseComponent].world_from_vehicle.transform"
 BOX = "[LiDARBoxComponent]"
 
+# the Parquet components a frame is read from (and `cowin generate --format waymo` writes)
+COMPONENTS = ("lidar", "lidar_calibration", "lidar_pose", "vehicle_pose", "lidar_box")
 LASER_NAMES = {1: "TOP", 2: "FRONT", 3: "SIDE_LEFT", 4: "SIDE_RIGHT", 5: "REAR"}
 TOP = 1
 # label.proto Label.Type -> our class names; TYPE_UNKNOWN (0) is dropped.
@@ -425,10 +427,7 @@ def load_waymo_frame(
         )
         for j, i in enumerate(kept)
     )
-    sources = tuple(
-        str(component_path(root, c, context))
-        for c in ("lidar", "lidar_calibration", "lidar_pose", "vehicle_pose", "lidar_box")
-    )
+    sources = tuple(str(component_path(root, c, context)) for c in COMPONENTS)
     return Frame(
         frame_id=str(stamp),
         points=points,

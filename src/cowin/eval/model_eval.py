@@ -238,13 +238,10 @@ def samples_with_visibility(
     dataset: "FrameDataset", count: int
 ) -> tuple[list["Sample"], list[np.ndarray]]:
     """The first ``count`` samples and their targets' visible fractions (one pass over frames)."""
-    from cowin.data.targets import labelled_cloud, to_sample
-
     samples, visible = [], []
     for index in range(count):
         frame = dataset.frames[index]
-        cloud = labelled_cloud(frame, dataset.targets, view_only_labels=dataset.view_only_labels)
-        sample = to_sample(cloud, dataset.roi, dataset.grid, dataset.targets)
+        sample = dataset.sample_of(frame)
         samples.append(sample)
         visible.append(sample_visibility(frame, sample))
     return samples, visible

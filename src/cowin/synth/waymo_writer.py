@@ -60,8 +60,8 @@ from cowin.synth.truth import occlusion_level, sensor_boxes
 from cowin.synth.world import build_scene
 
 STAGING = ".cowin-staging"  # under the output folder; a segment's files until it is whole
-FRAME_COMPONENTS = ("lidar", "lidar_pose", "vehicle_pose", "lidar_box")  # rows per frame
-COMPONENTS = ("lidar_calibration", *FRAME_COMPONENTS)
+COMPONENTS = W.COMPONENTS
+FRAME_COMPONENTS = tuple(c for c in COMPONENTS if c != "lidar_calibration")  # rows per frame
 BASE_MICROS = 1_550_000_000_000_000  # timestamp of frame 0 of segment 0 (2019, unix micros)
 SEGMENT_MICROS = 1_000_000_000  # segments start 1000 s apart: at most 10,000 frames each
 MAX_FRAMES = SEGMENT_MICROS // int(SCAN_PERIOD * 1e6)
