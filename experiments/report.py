@@ -28,6 +28,14 @@ MODELS = (
     ),
     ("baseline_seed1", "baseline, seed 1", "configs/results/baseline_cpu.yaml"),
     ("cowin_seed1", "Co-Win (full), seed 1", "configs/kitti_cpu.yaml"),
+    (
+        "sim2real",
+        "Co-Win (full), sim-to-real augmentation",
+        "configs/results/sim2real_cpu.yaml",
+    ),
+    # the same checkpoints as baseline / cowin, post-processed by the paper's §3.5 alone
+    ("baseline_literal", "baseline, literal post-processing", "configs/results/baseline_cpu.yaml"),
+    ("cowin_literal", "Co-Win (full), literal post-processing", "configs/kitti_cpu.yaml"),
 )
 LABELS = {name: label for name, label, _ in MODELS}
 COLOURS = {name: f"C{k}" for k, (name, _, _) in enumerate(MODELS)}  # one colour per row, every plot
@@ -156,9 +164,63 @@ def real_masks_table(folder: Path, models: tuple[str, ...]) -> list[str]:
         o = m["overall"]
         lines.append(
             f"| {LABELS[name]} | {m['frames']} | {o['num_gt']} | {o['num_pred']} "
-            f"| {_num(100 * o['AP50'])} | {_num(100 * o['AP'])} "
+            f"| {_num(o['AP50'])} | {_num(o['AP'])} "  # cowin evaluate masks prints percent
             f"| {_num(m['miou']['iou_vehicle'])} |"
         )
+    return lines
+
+
+PROBES = {
+    "original": "the scans as they are",
+    "intensity_zero": "every intensity 0",
+    "intensity_matched": "intensities quantile-mapped onto synthetic val's",
+    "z_up": "every point 0.1 m higher",
+    "z_down": "every point 0.1 m lower",
+    "half_density": "every other point dropped",
+}
+
+
+def sim2real_table(folder: Path, models: tuple[str, ...]) -> list[str]:
+    """The probes of experiments/sim2real.py: genuine scans rewritten one way, then scored."""
+    lines = [
+        "| probe | row | KITTI BEV moderate 0.7 | KITTI BEV moderate 0.5 | SemanticKITTI mask AP50 "
+        "| predictions | vehicle IoU |",
+        "|---" * 7 + "|",
+    ]
+    found = {name: _load(folder, f"sim2real_{name}") for name in models}
+    if not any(found.values()):
+        return ["not run"]
+    for probe, what in PROBES.items():
+        for name, result in found.items():
+            row = None if result is None else result["probes"].get(probe)
+            if row is None:
+                lines.append(f"| {probe} ({what}) | {LABELS[name]} | not run | | | | |")
+                continue
+            h = row["headline"]
+            lines.append(
+                f"| {probe} ({what}) | {LABELS[name]} "
+                f"| {_num(h['kitti_bev_r40_moderate_0.7'], 2)} "
+                f"| {_num(h['kitti_bev_r40_moderate_0.5'], 2)} "
+                f"| {_num(h['semantickitti_mask_ap50'])} | {h['semantickitti_predictions']} "
+                f"| {_num(h['semantickitti_iou_vehicle'])} |"
+            )
+    return lines
+
+
+def tune_table(folder: Path, name: str = "cowin") -> list[str]:
+    """Post-processing readings on the seed-1 scenes where the defaults were chosen."""
+    result = _load(folder, f"tune_{name}")
+    if result is None:
+        return ["not run"]
+    lines = [
+        "| post-processing | mask AP50, scenes 0-29 | mask AP50, 30-59 | mask AP70, 0-29 "
+        "| mask AP70, 30-59 | mIoU, 0-29 | mIoU, 30-59 |",
+        "|---" * 7 + "|",
+    ]
+    for variant, halves in result["variants"].items():
+        cells = [_num(halves[h][key]) for key in ("mask_ap50", "mask_ap70", "miou")
+                 for h in ("train", "val")]  # fmt: skip
+        lines.append(f"| {variant} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -280,6 +342,7 @@ def plot_completion(folder: Path, models: tuple[str, ...], out: Path) -> bool:
 def write_report(folder: Path, page: Path) -> None:
     template = (Path(__file__).with_name("results_template.md")).read_text()
     pair = ("cowin", "baseline")
+    real = ("cowin", "sim2real", "baseline")  # the sim-to-real rows: before / after / baseline
     curves = plot_curves(folder, folder / "curves.png")
     completion = plot_completion(folder, pair, folder / "completion.png")
     text = template.format(
@@ -288,8 +351,13 @@ def write_report(folder: Path, page: Path) -> None:
         val="\n".join(val_table(folder)),
         kitti_synthetic="\n".join(kitti_table(folder, "kitti", pair)),
         completion="\n".join(completion_table(folder, pair)),
-        real_kitti="\n".join(kitti_table(folder, "real", pair)),
-        real_masks="\n".join(real_masks_table(folder, pair)),
+        real_kitti="\n".join(kitti_table(folder, "real", real)),
+        real_masks="\n".join(real_masks_table(folder, real)),
+        sim2real="\n".join(sim2real_table(folder, real)),
+        tune="\n".join(tune_table(folder)),
+        post="\n".join(
+            val_table(folder, ("cowin", "cowin_literal", "baseline", "baseline_literal"))
+        ),
         waymo="\n".join(waymo_table(folder)),
         curves_png="![learning curves](results/curves.png)" if curves else "(no run yet)",
         completion_png="![footprint IoU against visibility](results/completion.png)"

@@ -10,6 +10,7 @@ command lines, the numbers, the wall time and the machine; ``report`` then write
     python experiments/results.py kitti   NAME CHECKPOINT       # synthetic val as KITTI files
     python experiments/results.py real    NAME CHECKPOINT       # genuine KITTI + SemanticKITTI
     python experiments/results.py waymo   NAME CHECKPOINT       # Waymo-layout val (issue 13)
+    python experiments/results.py tune    NAME CHECKPOINT       # post-processing, seed-1 scenes
     python experiments/results.py ship    NAME RUN_DIR          # checkpoints/cowin_synthetic.pt
     python experiments/results.py report                        # docs/results.md + plots
 
@@ -33,6 +34,21 @@ RESULTS = REPO / "docs" / "results"
 REAL = REPO.parent / "shared" / "data" / "real"
 VAL_SCENES = 200
 VAL_SEED = 2**32 - 1  # cowin.data.config.SYNTHETIC_VAL_SEED (checked in main)
+# The post-processing of every row, spelled out because a checkpoint carries the postprocess
+# section it was trained with: "ours" = the defaults of cowin.inference.postprocess (Mask2Former's
+# instance score, the heaviest connected piece of each mask), "literal" = the paper's §3.5 alone.
+POSTPROCESS = {
+    "ours": {"mask_score": True, "components": "largest"},
+    "literal": {"mask_score": False, "components": "all"},
+}
+
+
+def post_sets(post: str | dict = "ours") -> tuple[str, ...]:
+    """``--set`` options of a post-processing (a name of `POSTPROCESS`, or its settings), for
+    `cowin predict` and `cowin evaluate`."""
+    settings = POSTPROCESS[post] if isinstance(post, str) else post
+    values = {key: json.dumps(v).strip('"') for key, v in settings.items()}  # true, largest
+    return tuple(arg for key, v in values.items() for arg in ("--set", f"postprocess.{key}={v}"))
 
 
 def cowin(*args: str) -> str:
@@ -97,12 +113,12 @@ def train(name: str, run_dir: Path, config: str) -> None:
 
 
 # --------------------------------------------------------------------------------------- val
-def val(name: str, checkpoint: Path, scenes: int) -> None:
+def val(name: str, checkpoint: Path, scenes: int, post: tuple[str, ...]) -> None:
     """Mask AP / AP50 / AP70, mIoU and the footprint IoU against visibility on synthetic val."""
     args = (
         "evaluate", "checkpoint", "--checkpoint", str(checkpoint), "--data", "synthetic",
         "--set", f"data.synthetic.val_scenes={scenes}", "--set", "data.val_frames=0",
-        "--completion", "--json",
+        *post, "--completion", "--json",
     )  # fmt: skip
     start = time.perf_counter()
     report = cowin_json(*args)
@@ -113,7 +129,7 @@ def val(name: str, checkpoint: Path, scenes: int) -> None:
 
 
 # ------------------------------------------------------------------------------------- kitti
-def kitti(name: str, checkpoint: Path, scenes: int, work: Path) -> None:
+def kitti(name: str, checkpoint: Path, scenes: int, work: Path, post: tuple[str, ...]) -> None:
     """KITTI BEV / 3D AP (R40; 0.7 and, loose, 0.5) of result files on synthetic val."""
     root = work / "synthetic-val-kitti"
     generate = ("generate", "--format", "kitti", "--out", str(root), "--seed", str(VAL_SEED),
@@ -122,7 +138,8 @@ def kitti(name: str, checkpoint: Path, scenes: int, work: Path) -> None:
         cowin(*generate)
     out = work / f"pred-{name}"
     predict = ("predict", "--checkpoint", str(checkpoint), "--format", "kitti", "--root",
-               str(root), "--split", "all", "--out", str(out), "--no-progress")  # fmt: skip
+               str(root), "--split", "all", "--out", str(out), *post,
+               "--no-progress")  # fmt: skip
     start = time.perf_counter()
     cowin(*predict)
     scores = kitti_scores(root / "training", out / "kitti")
@@ -151,44 +168,55 @@ def kitti_scores(labels: Path, pred_dir: Path) -> dict:
 
 
 # -------------------------------------------------------------------------------------- real
-def real(name: str, checkpoint: Path, work: Path) -> None:
+def real(name: str, checkpoint: Path, work: Path, post: tuple[str, ...]) -> None:
     """Sim-to-real: genuine KITTI frames (KITTI AP) and SemanticKITTI scans (mask AP50)."""
-    kitti_root, sk_root = REAL / "kitti", REAL / "semantickitti"
-    out_k, out_s = work / f"real-kitti-{name}", work / f"real-sk-{name}"
-    predict_k = ("predict", "--checkpoint", str(checkpoint), "--format", "kitti", "--root",
-                 str(kitti_root), "--split", "all", "--out", str(out_k),
-                 "--no-progress")  # fmt: skip
-    predict_s = ("predict", "--checkpoint", str(checkpoint), "--format", "semantickitti",
-                 "--root", str(sk_root), "--split", "all", "--out", str(out_s),
-                 "--no-progress")  # fmt: skip
-    masks = ("evaluate", "masks", "--pred", str(out_s / "frames"), "--gt-format",
-             "semantickitti", "--gt-root", str(sk_root), "--split", "all", "--checkpoint",
-             str(checkpoint), "--json")  # fmt: skip
     start = time.perf_counter()
-    cowin(*predict_k)
-    scores = kitti_scores(kitti_root / "training", out_k / "kitti")
-    cowin(*predict_s)
+    scores = real_scores(checkpoint, REAL, work, name, post)
     write(
         f"real_{name}",
         {
-            "commands": [line(*predict_k), *scores.pop("commands"), line(*predict_s), line(*masks)],
+            "commands": scores.pop("commands"),
             "seconds": time.perf_counter() - start,
             "machine": machine(),
-            "kitti": scores,
-            "semantickitti_masks": cowin_json(*masks),
+            **scores,
         },
     )
 
 
+def real_scores(checkpoint: Path, root: Path, work: Path, tag: str, post: tuple[str, ...]) -> dict:
+    """KITTI AP of ``root/kitti`` and SemanticKITTI mask AP of ``root/semantickitti`` (the
+    layout of ``../shared/data/real``), predicted into ``work``; with the command lines."""
+    kitti_root, sk_root = root / "kitti", root / "semantickitti"
+    out_k, out_s = work / f"real-kitti-{tag}", work / f"real-sk-{tag}"
+    predict_k = ("predict", "--checkpoint", str(checkpoint), "--format", "kitti", "--root",
+                 str(kitti_root), "--split", "all", "--out", str(out_k), *post,
+                 "--no-progress")  # fmt: skip
+    predict_s = ("predict", "--checkpoint", str(checkpoint), "--format", "semantickitti",
+                 "--root", str(sk_root), "--split", "all", "--out", str(out_s), *post,
+                 "--no-progress")  # fmt: skip
+    masks = ("evaluate", "masks", "--pred", str(out_s / "frames"), "--gt-format",
+             "semantickitti", "--gt-root", str(sk_root), "--split", "all", "--checkpoint",
+             str(checkpoint), "--json")  # fmt: skip
+    cowin(*predict_k)
+    scores = kitti_scores(kitti_root / "training", out_k / "kitti")
+    cowin(*predict_s)
+    return {
+        "commands": [line(*predict_k), *scores.pop("commands"), line(*predict_s), line(*masks)],
+        "kitti": scores,
+        "semantickitti_masks": cowin_json(*masks),
+    }
+
+
 # ------------------------------------------------------------------------------------- waymo
-def waymo(name: str, checkpoint: Path, root: Path, work: Path) -> None:
+def waymo(name: str, checkpoint: Path, root: Path, work: Path, post: tuple[str, ...]) -> None:
     """Waymo-layout data (issue 13): the val split scored by `cowin evaluate checkpoint` (masks,
     mAP / mAPH) and, from `cowin predict` files, by `cowin evaluate waymo --by-range`."""
     check = ("evaluate", "checkpoint", "--checkpoint", str(checkpoint), "--data", str(root),
-             "--json")  # fmt: skip
+             *post, "--json")  # fmt: skip
     out = work / f"waymo-{name}"
     predict = ("predict", "--checkpoint", str(checkpoint), "--format", "waymo", "--root",
-               str(root), "--split", "val", "--out", str(out), "--no-progress")  # fmt: skip
+               str(root), "--split", "val", "--out", str(out), *post,
+               "--no-progress")  # fmt: skip
     score = ("evaluate", "waymo", "--pred", str(out / "frames"), "--gt-format", "waymo",
              "--gt-root", str(root), "--split", "val", "--by-range", "--json")  # fmt: skip
     start = time.perf_counter()
@@ -207,6 +235,43 @@ def waymo(name: str, checkpoint: Path, root: Path, work: Path) -> None:
     )
 
 
+# -------------------------------------------------------------------------------------- tune
+TUNE_SEED, TUNE_SCENES = 1, 60  # neither training (seed 0) nor validation draws these scenes
+TUNE_VARIANTS = {
+    "literal (class score, whole mask)": {"mask_score": False, "components": "all"},
+    "mask score only": {"mask_score": True, "components": "all"},
+    "largest piece only": {"mask_score": False, "components": "largest"},
+    "ours (both)": {"mask_score": True, "components": "largest"},
+}
+
+
+def tune(name: str, checkpoint: Path, work: Path) -> None:
+    """The post-processing readings compared on scenes of their own (seed 1), where the defaults
+    of `cowin.inference.postprocess` were chosen; both halves of the folder's split are scored."""
+    root = work / "tune-seed1"
+    generate = ("generate", "--format", "kitti", "--out", str(root), "--seed", str(TUNE_SEED),
+                "--scenes", str(TUNE_SCENES))  # fmt: skip
+    if not (root / "training" / "label_2").is_dir():
+        cowin(*generate)
+    start, rows, commands = time.perf_counter(), {}, [line(*generate)]
+    for variant, settings in TUNE_VARIANTS.items():
+        sets, rows[variant] = post_sets(settings), {}
+        for split in ("train", "val"):
+            args = ("evaluate", "checkpoint", "--checkpoint", str(checkpoint), "--data",
+                    str(root), "--split", split, *sets, "--json")  # fmt: skip
+            rows[variant][split] = cowin_json(*args)["metrics"]
+            commands.append(line(*args))
+    write(
+        f"tune_{name}",
+        {
+            "commands": commands,
+            "seconds": time.perf_counter() - start,
+            "machine": machine(),
+            "variants": rows,
+        },
+    )
+
+
 # -------------------------------------------------------------------------------------- ship
 def ship(name: str, run_dir: Path) -> None:
     """The run's last checkpoint (end of the schedule, not chosen on val) as the weights-only file
@@ -218,6 +283,7 @@ def ship(name: str, run_dir: Path) -> None:
     payload = ckpt.load_checkpoint(run_dir / "last.pt", resumable=True)
     summary = json.loads((run_dir / "summary.json").read_text())
     cfg = payload["config"]
+    cfg["postprocess"].update(POSTPROCESS["ours"])  # what cowin predict runs by default
     card = {
         "model": f"Co-Win, {name}: trained on the synthetic world only (never on real scans)",
         "config": cfg,
@@ -251,17 +317,18 @@ def main() -> None:
         p.add_argument("name"), p.add_argument("run_dir", type=Path)
         if what == "train":
             p.add_argument("--config", required=True, help="the config the run was started with")
-    for what in ("val", "kitti", "real"):
+    for what in ("val", "kitti", "real", "waymo", "tune"):
         p = sub.add_parser(what)
         p.add_argument("name"), p.add_argument("checkpoint", type=Path)
-        p.add_argument("--scenes", type=int, default=VAL_SCENES)
         p.add_argument("--work", type=Path, default=REPO / "runs" / "results")
-    p = sub.add_parser("waymo")
-    p.add_argument("name"), p.add_argument("checkpoint", type=Path)
-    p.add_argument("--root", type=Path, default=REPO / "runs" / "waymo-synth")
-    p.add_argument("--work", type=Path, default=REPO / "runs" / "results")
+        p.add_argument("--post", choices=sorted(POSTPROCESS), default="ours")
+        if what == "waymo":
+            p.add_argument("--root", type=Path, default=REPO / "runs" / "waymo-synth")
+        else:
+            p.add_argument("--scenes", type=int, default=VAL_SCENES)
     sub.add_parser("report")
     args = parser.parse_args()
+    post = post_sets(getattr(args, "post", "ours"))
     for key in ("checkpoint", "run_dir", "work", "root"):
         if hasattr(args, key):
             setattr(args, key, getattr(args, key).resolve())
@@ -270,13 +337,15 @@ def main() -> None:
     elif args.what == "ship":
         ship(args.name, args.run_dir)
     elif args.what == "val":
-        val(args.name, args.checkpoint, args.scenes)
+        val(args.name, args.checkpoint, args.scenes, post)
     elif args.what == "kitti":
-        kitti(args.name, args.checkpoint, args.scenes, args.work)
+        kitti(args.name, args.checkpoint, args.scenes, args.work, post)
     elif args.what == "waymo":
-        waymo(args.name, args.checkpoint, args.root, args.work)
+        waymo(args.name, args.checkpoint, args.root, args.work, post)
     elif args.what == "real":
-        real(args.name, args.checkpoint, args.work)
+        real(args.name, args.checkpoint, args.work, post)
+    elif args.what == "tune":
+        tune(args.name, args.checkpoint, args.work)
     else:
         from report import write_report  # experiments/report.py
 

@@ -111,19 +111,25 @@ def test_the_synthetic_config_runs_a_forward():
     assert preds.mask_logits.shape == (1, 4, 200, 200)
 
 
+AUGMENT_ROWS = {"sim2real_cpu"}  # the same model, trained with more augmentation
+
+
 def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
     """Issue 10: every row of the CPU-budget ablation differs from the main model in its model
-    switches only, so the table compares parts and nothing else."""
+    switches only (or, for the sim-to-real row, in its augmentation only), so the table compares
+    one thing and nothing else."""
     main = load_experiment(CONFIGS / "kitti_cpu.yaml")
     rows = sorted((CONFIGS / "results").glob("*.yaml"))
     assert {p.stem for p in rows} >= {"baseline_cpu", "afn_cpu", "spcn_cpu", "ggit_cpu"}
+    assert {p.stem for p in rows} >= AUGMENT_ROWS
     for path in rows:
         row = load_experiment(path)
-        assert row.model != main.model, path
+        changed = "augment" if path.stem in AUGMENT_ROWS else "model"
+        assert getattr(row, changed) != getattr(main, changed), path
         assert row.model.grid == main.model.grid, path
-        assert (row.train, row.data, row.targets, row.augment, row.loss) == (
-            main.train, main.data, main.targets, main.augment, main.loss
-        ), path  # fmt: skip
+        for section in ("model", "train", "data", "targets", "augment", "loss"):
+            if section != changed:
+                assert getattr(row, section) == getattr(main, section), (path, section)
 
 
 def test_cpu_budget_grid_covers_kittis_labelled_view():

@@ -66,3 +66,45 @@ def test_waymo_table_has_every_range_band(report, tmp_path: Path) -> None:
     assert "| bev | [0, 30) | 12.50 | 6.25 | 10 | 12.50 | 6.25 | 20 |" in lines
     assert len(lines) == 2 + 4
     assert report.waymo_table(tmp_path / "none") == ["not run"]
+
+
+def _real(ap50: float) -> dict:
+    """A real_NAME.json's mask part: `cowin evaluate masks --json` prints AP in percent."""
+    overall = {"AP": ap50 / 4, "AP50": ap50, "AP70": 0.0, "num_gt": 24, "num_pred": 60}
+    return {"frames": 3, "overall": overall, "miou": {"iou_vehicle": 21.25}}
+
+
+def test_real_mask_ap_is_printed_in_the_files_percent(report, tmp_path: Path) -> None:
+    (tmp_path / "real_baseline.json").write_text(
+        json.dumps({"kitti": {}, "semantickitti_masks": _real(0.3094)})
+    )
+    lines = report.real_masks_table(tmp_path, ("baseline",))
+    assert "| PointPillars + ResNet-50 (baseline) | 3 | 24 | 60 | 0.3 | 0.1 | 21.2 |" in lines
+
+
+def test_sim2real_table_has_a_row_per_probe_and_model(report, tmp_path: Path) -> None:
+    headline = {"kitti_bev_r40_moderate_0.7": 0.0, "kitti_bev_r40_moderate_0.5": 12.5,
+                "semantickitti_mask_ap50": 1.0726, "semantickitti_predictions": 71,
+                "semantickitti_iou_vehicle": 16.75}  # fmt: skip
+    probes = {"original": {"headline": headline}, "z_up": {"headline": headline}}
+    (tmp_path / "sim2real_cowin.json").write_text(json.dumps({"probes": probes}))
+    lines = report.sim2real_table(tmp_path, ("cowin", "baseline"))
+    assert (
+        "| original (the scans as they are) | Co-Win (full) | 0.00 | 12.50 | 1.1 | 71 | 16.8 |"
+        in (lines)
+    )
+    assert (
+        "| z_up (every point 0.1 m higher) | PointPillars + ResNet-50 (baseline) | not run |"
+        in (" ".join(lines))
+    )
+    assert sum("intensity_zero" in line and "not run" in line for line in lines) == 2
+    assert report.sim2real_table(tmp_path / "none", ("cowin",)) == ["not run"]
+
+
+def test_tune_table_reads_both_halves(report, tmp_path: Path) -> None:
+    half = {"mask_ap50": 30.25, "mask_ap70": 5.0, "miou": 70.0}
+    other = {"mask_ap50": 10.0, "mask_ap70": 1.0, "miou": 71.0}
+    variants = {"ours (both)": {"train": half, "val": other}}
+    (tmp_path / "tune_cowin.json").write_text(json.dumps({"variants": variants}))
+    assert "| ours (both) | 30.2 | 10.0 | 5.0 | 1.0 | 70.0 | 71.0 |" in report.tune_table(tmp_path)
+    assert report.tune_table(tmp_path, "baseline") == ["not run"]

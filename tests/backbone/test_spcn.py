@@ -1,5 +1,6 @@
 # ruff: noqa: N806  (STYLE.md 3.2: single capitals are dimension sizes from the glossary)
-"""SPCN backbone (§3.2): shapes, padding/shift against a per-window loop, GGIT, gradients."""
+"""SPCN backbone (§3.2): shapes, padding/shift against a per-window loop and against the
+partition -> windows -> reverse pipeline, GGIT, gradients."""
 
 import dataclasses
 
@@ -12,14 +13,30 @@ from cowin.backbone.spcn import (
     SpcnBackbone,
     SpcnConfig,
     SubWindowBlock,
+    WindowSelfAttention,
     stage_shapes,
     validate_spcn,
+)
+from cowin.backbone.windows import (
+    crop_windows_padding,
+    pad_to_windows,
+    partition_windows,
+    reverse_windows,
+    window_key_mask,
 )
 from cowin.config import build_dataclass
 from cowin.errors import ConfigError
 from cowin.layers import head_merge, head_split, softmax_attention
 
 TINY = SpcnConfig(embed_dim=8, depths=(1, 1, 2, 1), heads=(1, 2, 2, 4), window=4, min_window=2)
+
+
+def window_attention(
+    attn: WindowSelfAttention, tokens: torch.Tensor, mask: torch.Tensor | None
+) -> torch.Tensor:
+    """The attention of windows given as token lists ``(BG, W, C)``, spelled out."""
+    q, k, v = (head_split(t, attn.heads) for t in attn.qkv(tokens).chunk(3, dim=-1))
+    return attn.proj(head_merge(attn.kernel(q, k, v, mask)))
 
 
 def naive_block(block: SubWindowBlock, x: torch.Tensor) -> torch.Tensor:
@@ -35,7 +52,7 @@ def naive_block(block: SubWindowBlock, x: torch.Tensor) -> torch.Tensor:
                 ys, xs = slice(max(y0, 0), y0 + M), slice(max(x0, 0), x0 + M)
                 window = normed[b, ys, xs]
                 tokens = window.reshape(1, -1, C)
-                out = block.attn(tokens, None).view(window.shape)
+                out = window_attention(block.attn, tokens, None).view(window.shape)
                 attended[b, ys, xs] = out
     x = x + attended
     return x + block.mlp(block.norm2(x))
@@ -54,6 +71,52 @@ def test_block_equals_a_loop_over_windows(attention, shape, shift, position):
             param.add_(0.1 * torch.randn_like(param))
     x = torch.randn(2, *shape, 8)
     torch.testing.assert_close(block(x), naive_block(block, x), atol=1e-5, rtol=1e-5)
+
+
+def partition_pipeline(block: SubWindowBlock, x: torch.Tensor, chunk: int) -> torch.Tensor:
+    """The block as it ran before issue 11: partition the padded map into windows ``(BG, W, C)``,
+    the block on chunks of ``chunk // W`` windows, concatenate, reverse, crop."""
+    B, Y, X, _ = x.shape
+    M, s = block.window, block.shift if min(Y, X) > block.window else 0
+    padded = pad_to_windows(block.position(x), M, s)
+    windows = partition_windows(padded, M)
+    mask = window_key_mask(Y, X, M, s, B, x.device)
+    per_chunk = max(1, chunk // (M * M))
+    outputs = []
+    for start in range(0, len(windows), per_chunk):
+        tokens = windows[start : start + per_chunk]
+        keys = None if mask is None else mask[start : start + per_chunk]
+        tokens = tokens + window_attention(block.attn, block.norm1(tokens), keys)
+        outputs.append(tokens + block.mlp(block.norm2(tokens)))
+    restored = reverse_windows(torch.cat(outputs), M, *padded.shape[1:3])
+    return crop_windows_padding(restored, Y, X, M, s)
+
+
+@pytest.mark.parametrize("attention", ["linear", "softmax"])
+@pytest.mark.parametrize(
+    ("shape", "shift", "chunk"),
+    [
+        ((8, 8), 0, 4096),  # no padding, one band
+        ((7, 10), 2, 4096),  # shifted and padded
+        ((17, 13), 0, 16),  # one window row per band: bands < windows of a sample
+        ((17, 13), 2, 128),  # two window rows per band: a band spans two samples' maps
+    ],
+)
+def test_block_equals_the_partition_then_reverse_pipeline(attention, shape, shift, chunk):
+    # the block keeps the map's layout and partitions only q, k, v (issue 11): the same values
+    torch.manual_seed(0)
+    block = SubWindowBlock(dim=8, heads=2, window=4, shift=shift, attention=attention,
+                           mlp_ratio=2.0, position="cpe", chunk=chunk)  # fmt: skip
+    with torch.no_grad():
+        for param in block.parameters():
+            param.add_(0.1 * torch.randn_like(param))
+    x = torch.randn(3, *shape, 8)
+    expected = partition_pipeline(block, x, chunk)
+    torch.testing.assert_close(block(x), expected, atol=1e-6, rtol=0)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        low, low_expected = block(x), partition_pipeline(block, x, chunk)
+    assert low.dtype == low_expected.dtype
+    torch.testing.assert_close(low, low_expected, atol=1e-6, rtol=0)
 
 
 def permute_first_window(x: torch.Tensor, order: torch.Tensor) -> torch.Tensor:

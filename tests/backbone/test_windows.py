@@ -1,18 +1,22 @@
 # ruff: noqa: N803, N806  (STYLE.md 3.2: single capitals are dimension sizes from the glossary)
-"""Window padding, partition and shift of the SPCN backbone are exact inverses (§3.2)."""
+"""Window padding, partition and shift of the SPCN backbone are exact inverses (§3.2); the
+partition of q, k, v by window and head equals partitioning the map, then splitting the heads."""
 
 import pytest
 import torch
 
 from cowin.backbone.windows import (
     crop_windows_padding,
+    merge_window_heads,
     pad_to_windows,
+    partition_window_heads,
     partition_windows,
     reverse_windows,
     window_count,
     window_key_mask,
     window_padding,
 )
+from cowin.layers import head_merge, head_split
 
 
 def test_padding_by_hand():
@@ -65,3 +69,18 @@ def test_key_mask_marks_exactly_the_real_cells(shift):
     ones = pad_to_windows(torch.ones(2, Y, X, 1), M, shift)
     assert torch.equal(partition_windows(ones, M)[..., 0].bool(), mask)
     assert window_key_mask(6, 9, 3, 0, batch=2, device=torch.device("cpu")) is None
+
+
+@pytest.mark.parametrize(("Yp", "Xp", "M"), [(6, 9, 3), (8, 4, 4), (4, 8, 2)])  # (8, 4): one column
+def test_window_heads_equal_partition_then_head_split(Yp, Xp, M):
+    B, H, D = 2, 3, 2
+    C = H * D
+    qkv = torch.randn(B, Yp, Xp, 3 * C)  # (q | k | v) side by side, as the qkv projection
+    parts = partition_window_heads(qkv, M, H)
+    assert parts.shape == (3, B * (Yp // M) * (Xp // M), H, M * M, D)
+    for n in range(3):  # q, k, v
+        expected = head_split(partition_windows(qkv[..., n * C : (n + 1) * C], M), H)
+        assert torch.equal(parts[n], expected)
+        merged = merge_window_heads(parts[n], M, Yp, Xp)
+        assert torch.equal(merged, reverse_windows(head_merge(parts[n]), M, Yp, Xp))
+        assert torch.equal(merged, qkv[..., n * C : (n + 1) * C])  # the inverse, exactly

@@ -5,7 +5,18 @@ import math
 import numpy as np
 import pytest
 
-from cowin.data.augment import augment, drop_points, flip_y, jitter, rotate_z, scale, translate
+from cowin.data.augment import (
+    augment,
+    beam_bands,
+    drop_beams,
+    drop_points,
+    flip_y,
+    jitter,
+    perturb_intensity,
+    rotate_z,
+    scale,
+    translate,
+)
 from cowin.data.config import AugmentConfig, TargetConfig
 from cowin.data.targets import LabelledCloud, to_sample
 from cowin.errors import ConfigError
@@ -169,5 +180,72 @@ def test_masks_and_ignore_follow_a_flip() -> None:
     [{"scale": (0.0, 1.0)}, {"scale": (1.1, 1.0)}, {"point_dropout": 1.0}, {"rotation_deg": -1.0}],
 )
 def test_bad_parameters_are_config_errors(fields: dict) -> None:
+    with pytest.raises(ConfigError):
+        AugmentConfig(**fields)
+
+
+def test_beam_bands_cut_the_field_of_view_evenly() -> None:
+    # Points at 10 m range, at the centre elevations of bands 0, 31 and 63 of 64.
+    step = (2.0 - -24.9) / 64
+    elevations = np.radians(-24.9 + step * (np.array([0, 31, 63]) + 0.5))
+    points = np.stack(
+        [10 * np.cos(elevations), np.zeros(3), 10 * np.sin(elevations), np.zeros(3)], 1
+    )
+    np.testing.assert_array_equal(beam_bands(points, 64, (-24.9, 2.0)), [0, 31, 63])
+    far_up = np.array([[1.0, 0.0, 5.0, 0.0]])  # above the field of view: the top band
+    assert beam_bands(far_up, 64, (-24.9, 2.0))[0] == 63
+
+
+def test_beam_dropout_drops_whole_bands_and_keeps_labels_aligned() -> None:
+    cloud = make_cloud(count=200)
+    cfg = AugmentConfig(beam_dropout=0.5, beams=8, elevation_deg=(-40.0, 40.0))
+    out = drop_beams(cloud, 0.5, cfg, np.random.default_rng(3))
+    kept_bands = set(beam_bands(out.points, 8, cfg.elevation_deg).tolist())
+    all_bands = beam_bands(cloud.points, 8, cfg.elevation_deg)
+    assert 0 < len(out.points) < len(cloud.points)
+    # Every point of a kept band survives; no point of a dropped band does.
+    assert len(out.points) == np.isin(all_bands, list(kept_bands)).sum()
+    for m, rows in enumerate(out.point_indices):
+        before = {tuple(p) for p in cloud.points[cloud.point_indices[m]].tolist()}
+        assert {tuple(p) for p in out.points[rows].tolist()} <= before
+
+
+def test_intensity_noise_zeros_and_scan_drop() -> None:
+    cloud = make_cloud(count=2000)
+    noisy = perturb_intensity(cloud, AugmentConfig(intensity_std=0.05), np.random.default_rng(4))
+    change = noisy.points[:, 3] - cloud.points[:, 3]
+    inside = (noisy.points[:, 3] > 0) & (noisy.points[:, 3] < 1)  # not clipped
+    assert 0.04 < change[inside].std() < 0.06
+    assert noisy.points[:, 3].min() >= 0 and noisy.points[:, 3].max() <= 1
+    np.testing.assert_array_equal(noisy.points[:, :3], cloud.points[:, :3])
+    zeros = perturb_intensity(cloud, AugmentConfig(intensity_zero=0.3), np.random.default_rng(5))
+    assert 0.25 < (zeros.points[:, 3] == 0).mean() < 0.35
+    blank = perturb_intensity(
+        cloud, AugmentConfig(intensity_drop_scan=0.999), np.random.default_rng(6)
+    )
+    assert not blank.points[:, 3].any()
+
+
+def test_sensor_steps_leave_the_earlier_draws_alone() -> None:
+    base = AugmentConfig(rotation_deg=30.0, point_dropout=0.2)
+    sensor = AugmentConfig(rotation_deg=30.0, point_dropout=0.2, intensity_std=0.1)
+    a = augment(make_cloud(), base, np.random.default_rng(9))
+    b = augment(make_cloud(), sensor, np.random.default_rng(9))
+    np.testing.assert_array_equal(a.points[:, :3], b.points[:, :3])
+    assert not np.array_equal(a.points[:, 3], b.points[:, 3])
+
+
+@pytest.mark.parametrize(
+    "fields",
+    [
+        {"intensity_zero": 1.0},
+        {"beam_dropout": -0.1},
+        {"intensity_std": -1.0},
+        {"beams": 0},
+        {"elevation_deg": (2.0, -24.9)},
+        {"intensity_drop_scan": 1.0},
+    ],
+)
+def test_bad_sensor_parameters_are_config_errors(fields: dict) -> None:
     with pytest.raises(ConfigError):
         AugmentConfig(**fields)

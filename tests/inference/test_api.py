@@ -101,3 +101,24 @@ def test_precision_auto_follows_the_cpu(
     assert cowin.load(tiny_checkpoint).precision == "fp32"  # auto is the default
     monkeypatch.setattr(machine, "cpu_bf16_flags", lambda: ("amx_bf16",))
     assert cowin.load(tiny_checkpoint, precision="auto").precision == "bf16"
+
+
+@pytest.mark.parametrize("threshold", ["1.0", "0.5", "0.0"])  # none, some, all queries kept
+def test_predict_forms_masks_of_kept_queries_as_the_dense_path(
+    tiny_checkpoint: Path, threshold: str
+) -> None:
+    predictor = cowin.load(tiny_checkpoint, overrides=[f"postprocess.score_threshold={threshold}"])
+    scans = [_scan(4), np.zeros((0, 4), np.float32), _scan(5, 800)]  # a batch of 3, one empty
+    kept = predictor.predict_batch(scans)
+    outputs = predictor.forward(scans)
+    dense_logits = outputs.mask_logits  # (B, Q, Y, X): the former path, every query's mask
+    for b, (points, found) in enumerate(zip(scans, kept, strict=True)):
+        dense = predictor.decode(outputs.class_logits[b], dense_logits[b], points)
+        np.testing.assert_array_equal(found.labels, dense.labels)
+        np.testing.assert_array_equal(found.masks, dense.masks)
+        np.testing.assert_allclose(found.scores, dense.scores, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(found.boxes, dense.boxes, rtol=0, atol=1e-6)
+    if threshold == "1.0":
+        assert all(len(found) == 0 for found in kept)
+    if threshold == "0.0":
+        assert len(kept[0]) > 0

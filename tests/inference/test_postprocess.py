@@ -39,7 +39,9 @@ def test_nms_removes_duplicate_and_keeps_neighbour():
     shifted = (8.2, 1.0, 4.5, 1.8, 0.3)  # IoU with CAR well above 0.5
     neighbour = (8.0, 4.0, 4.5, 1.8, 0.3)  # beside it, no overlap
     masks = [_mask(CAR), _mask(shifted), _mask(neighbour)]
-    detections = postprocess(_class_logits([0.9, 0.95, 0.7]), _mask_logits(masks), GRID)
+    detections = postprocess(
+        _class_logits([0.9, 0.95, 0.7]), _mask_logits(masks), GRID, mask_score=False
+    )
     assert len(detections.labels) == 2
     assert detections.scores == pytest.approx([0.95, 0.7], abs=1e-5)  # the best of the pair wins
     assert np.array_equal(detections.masks[0], masks[1])
@@ -63,7 +65,7 @@ def test_mask_nms_against_brute_force(rng):
 
 def test_score_threshold_and_no_object():
     masks = [_mask(CAR), _mask((8.0, 5.0, 4.5, 1.8, 0.0))]
-    detections = postprocess(_class_logits([0.6, 0.4]), _mask_logits(masks), GRID)
+    detections = postprocess(_class_logits([0.6, 0.4]), _mask_logits(masks), GRID, mask_score=False)
     assert len(detections.labels) == 1
     assert detections.scores[0] == pytest.approx(0.6, abs=1e-5)
     strict = postprocess(_class_logits([0.6, 0.4]), _mask_logits(masks), GRID, score_threshold=0.7)
@@ -73,10 +75,47 @@ def test_score_threshold_and_no_object():
 def test_mask_score_option():
     logits = _mask_logits([_mask(CAR)])
     logits[logits > 0] = math.log(4.0)  # sigmoid = 0.8 inside the mask
-    plain = postprocess(_class_logits([0.9]), logits, GRID)
-    weighted = postprocess(_class_logits([0.9]), logits, GRID, mask_score=True)
+    plain = postprocess(_class_logits([0.9]), logits, GRID, mask_score=False)
+    weighted = postprocess(_class_logits([0.9]), logits, GRID)  # the default
     assert plain.scores[0] == pytest.approx(0.9, abs=1e-5)
     assert weighted.scores[0] == pytest.approx(0.9 * 0.8, abs=1e-5)
+
+
+HALF_CAR = (14.0, -5.0, 2.2, 1.8, 0.0)  # far from CAR, half its length
+
+
+def test_largest_component_keeps_the_heaviest_piece():
+    # One query spread over CAR (certain) and a longer box (probability 0.55 per cell): the
+    # longer piece has more cells but less probability mass, so CAR is kept.
+    long_box = (14.0, -5.0, 6.0, 1.8, 0.0)
+    logits = _mask_logits([_mask(CAR) | _mask(long_box)])
+    logits[0][torch.from_numpy(_mask(long_box))] = math.log(0.55 / 0.45)
+    assert _mask(long_box).sum() > _mask(CAR).sum()
+    kept = postprocess(_class_logits([0.9]), logits, GRID)
+    assert np.array_equal(kept.masks[0], _mask(CAR))
+    whole = postprocess(_class_logits([0.9]), logits, GRID, components="all")
+    assert np.array_equal(whole.masks[0], _mask(CAR) | _mask(long_box))
+
+
+def test_largest_component_per_query():
+    # Query 0 covers CAR and HALF_CAR, query 1 HALF_CAR alone: each query keeps its own heaviest
+    # piece, so query 0's footprint (the hull of its mask) no longer spans both vehicles.
+    masks = [_mask(CAR) | _mask(HALF_CAR), _mask(HALF_CAR)]
+    detections = postprocess(_class_logits([0.9, 0.8]), _mask_logits(masks), GRID)
+    assert len(detections.labels) == 2
+    assert np.array_equal(detections.masks[0], _mask(CAR))
+    assert np.array_equal(detections.masks[1], _mask(HALF_CAR))
+    assert polygon_area(detections.polygons[0]) < 2 * CAR[2] * CAR[3]
+
+
+def test_largest_component_joins_diagonal_cells():
+    mask = np.zeros(GRID.shape, dtype=bool)
+    mask[10, 10] = mask[11, 11] = mask[12, 12] = True  # touching at corners only: one piece
+    mask[30, 30] = True  # a single far cell: a second, lighter piece
+    detections = postprocess(_class_logits([0.9]), _mask_logits([mask]), GRID)
+    expected = mask.copy()
+    expected[30, 30] = False
+    assert np.array_equal(detections.masks[0], expected)
 
 
 def test_box_of_rasterised_rectangle():

@@ -41,9 +41,9 @@ from torch import Tensor, nn
 
 from cowin.backbone.windows import (
     crop_windows_padding,
+    merge_window_heads,
     pad_to_windows,
-    partition_windows,
-    reverse_windows,
+    partition_window_heads,
     window_key_mask,
 )
 from cowin.errors import ConfigError
@@ -145,7 +145,11 @@ class ConditionalPositionEncoding(nn.Module):
 
 
 class WindowSelfAttention(nn.Module):
-    """Multi-head self-attention inside each window, with the kernel chosen by name (§3.2)."""
+    """Multi-head self-attention inside each M x M window of a padded map, kernel by name (§3.2).
+
+    The projections are per token and run on the map itself; only the queries, keys and values
+    go into windows, in the copy that splits the heads (`cowin.backbone.windows`).
+    """
 
     def __init__(self, dim: int, heads: int, attention: str) -> None:
         super().__init__()
@@ -155,12 +159,12 @@ class WindowSelfAttention(nn.Module):
         self.proj = nn.Linear(dim, dim)
 
     def forward(
-        self, tokens: Float[Tensor, "BG W C"], mask: Bool[Tensor, "BG W"] | None
-    ) -> Float[Tensor, "BG W C"]:
-        qkv = rearrange(self.qkv(tokens), "b w (n h d) -> n b h w d", n=3, h=self.heads)
-        q, k, v = qkv.contiguous()  # one copy here, so the kernels' batched products need none
+        self, x: Float[Tensor, "B _Yp _Xp C"], window: int, mask: Bool[Tensor, "BG W"] | None
+    ) -> Float[Tensor, "B _Yp _Xp C"]:
+        Yp, Xp = x.shape[1:3]
+        q, k, v = partition_window_heads(self.qkv(x), window, self.heads)  # (BG, H, W, D) each
         out = self.kernel(q, k, v, mask)  # (BG, H, W, D): every window in one batched call
-        return self.proj(rearrange(out, "b h w d -> b w (h d)"))
+        return self.proj(merge_window_heads(out, window, Yp, Xp))  # (B, Yp, Xp, C)
 
 
 class SubWindowBlock(nn.Module):
@@ -168,10 +172,12 @@ class SubWindowBlock(nn.Module):
 
     With ``position="cpe"`` the input first becomes ``X + DWConv3x3(X)`` (see the module docstring).
 
-    The whole block runs on the windows ``(B*G, M*M, C)``, in chunks of about ``chunk`` tokens
-    (whole windows, each chunk one batched call): every step but the attention is per token, so
-    this is the same function, but a chunk's activations (the 4x-wide FFN ones included) stay in
-    cache instead of 40 MB tensors per op at 200 x 200 (~10 % faster on 2 CPU threads here).
+    The block runs on the padded map, the samples stacked along y, in bands of whole window rows
+    of about ``chunk`` tokens (at least one window row; each band one batched call): every step
+    but the attention is per token and no window crosses a band, so this is the same function,
+    but a band's activations (the 4x-wide FFN ones included) stay in cache instead of 40 MB
+    tensors per op at 200 x 200 (~10 % faster on 2 CPU threads here). Only the attention's
+    operands are partitioned into windows (`WindowSelfAttention`); a band is a view of the map.
     Padded tokens ride along, masked out as keys, and are cropped away at the end.
     """
 
@@ -201,20 +207,28 @@ class SubWindowBlock(nn.Module):
         x = self.position(x)  # CPE on the whole map, so windows see their neighbours' cells too
         shift = self.shift if min(Y, X) > M else 0  # a single window row/column: nothing to shift
         padded = pad_to_windows(x, M, shift)
-        Yp, Xp = padded.shape[1:3]
-        windows = partition_windows(padded, M)  # (B*G, M*M, C)
-        mask = window_key_mask(Y, X, M, shift, B, x.device)
-        per_chunk = max(1, self.chunk // (M * M))  # whole windows per chunk
-        parts = windows.split(per_chunk)
-        masks = [None] * len(parts) if mask is None else mask.split(per_chunk)
-        windows = torch.cat([self._block(p, m) for p, m in zip(parts, masks, strict=True)])
-        return crop_windows_padding(reverse_windows(windows, M, Yp, Xp), Y, X, M, shift)
+        Yp, Xp, C = padded.shape[1:]
+        # (B, Yp, Xp, C) -> (1, B*Yp, Xp, C), a view: Yp is a multiple of M, so no window of the
+        # stacked map straddles two samples, and its windows keep their batch-major order
+        stacked = padded.reshape(1, B * Yp, Xp, C)
+        mask = window_key_mask(Y, X, M, shift, B, x.device)  # (B*G, W) | None
+        rows = max(1, self.chunk // (M * Xp)) * M  # whole window rows per band
+        per_row = Xp // M  # windows in one window row
+        bands = [
+            self._block(
+                stacked[:, top : top + rows],  # (1, rows, Xp, C), a view
+                None if mask is None else mask[top // M * per_row : (top + rows) // M * per_row],
+            )
+            for top in range(0, B * Yp, rows)
+        ]
+        out = bands[0] if len(bands) == 1 else torch.cat(bands, dim=1)  # (1, B*Yp, Xp, C)
+        return crop_windows_padding(out.view(B, Yp, Xp, C), Y, X, M, shift)
 
     def _block(
-        self, tokens: Float[Tensor, "BG W C"], mask: Bool[Tensor, "BG W"] | None
-    ) -> Float[Tensor, "BG W C"]:
-        tokens = tokens + self.attn(self.norm1(tokens), mask)
-        return tokens + self.mlp(self.norm2(tokens))
+        self, band: Float[Tensor, "1 _R _Xp C"], mask: Bool[Tensor, "BG W"] | None
+    ) -> Float[Tensor, "1 _R _Xp C"]:
+        band = band + self.attn(self.norm1(band), self.window, mask)
+        return band + self.mlp(self.norm2(band))
 
 
 class GgitCrossAttention(nn.Module):

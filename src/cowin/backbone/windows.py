@@ -10,6 +10,12 @@ as ``shift`` extra padding rows/columns at the top/left, not as Swin's cyclic ro
 cells of opposite map edges in one window and needs a per-pair attention mask, which linear
 attention cannot apply; with padding, the only mask needed is "this key is padding", which both
 kernels honour (`cowin.layers`). Cost: at most one extra row and column of windows.
+
+Every step of a window block but the attention is per token, so the block keeps the map's layout
+and only the attention's operands go into windows: `partition_window_heads` moves the queries,
+keys and values into ``(3, B*G, H, W, D)`` in the one copy that splitting the heads needed
+anyway, and `merge_window_heads` brings the attention's output back to the map in the one copy
+that merging them needed: the map itself is never partitioned nor reversed (issue 11).
 """
 
 import math
@@ -60,6 +66,37 @@ def reverse_windows(
     return rearrange(
         windows,
         "(b gy gx) (wy wx) c -> b (gy wy) (gx wx) c",
+        gy=Yp // window,
+        gx=Xp // window,
+        wy=window,
+        wx=window,
+    )
+
+
+def partition_window_heads(
+    qkv: Float[Tensor, "B _Yp _Xp _C3"], window: int, heads: int
+) -> Float[Tensor, "3 BG H W D"]:
+    """Queries, keys and values of a padded map, by window (as `partition_windows`), then head.
+
+    ``qkv`` holds them side by side in its channels, ``(q | k | v)``, each ``(H, D)`` head-major.
+    """
+    return rearrange(
+        qkv,
+        "b (gy wy) (gx wx) (n h d) -> n (b gy gx) h (wy wx) d",
+        wy=window,
+        wx=window,
+        n=3,
+        h=heads,
+    )
+
+
+def merge_window_heads(
+    windows: Float[Tensor, "BG H W D"], window: int, Yp: int, Xp: int
+) -> Float[Tensor, "_B _Yp _Xp _C"]:
+    """Inverse of `partition_window_heads` for one tensor: heads and windows back into the map."""
+    return rearrange(
+        windows,
+        "(b gy gx) h (wy wx) d -> b (gy wy) (gx wx) (h d)",
         gy=Yp // window,
         gx=Xp // window,
         wy=window,

@@ -4,7 +4,8 @@ Pure functions of (cloud, parameters): the points, every box, every polygon (foo
 camera view, ignore regions) and the per-point flags move together, so the masks and ignore cells
 rasterised afterwards (`cowin.data.targets.to_sample`) follow the points exactly. The random
 parameters come from an explicit `numpy.random.Generator`. Order (OpenPCDet's): flip across the
-x axis, rotation about z, scaling, translation, then point dropout and jitter.
+x axis, rotation about z, scaling, translation, then point dropout and jitter; then the sensor-side
+steps against the sim-to-real gap (issue 10): laser-ring dropout and intensity noise / zeros.
 """
 
 import math
@@ -12,7 +13,7 @@ from collections.abc import Callable
 from dataclasses import replace
 
 import numpy as np
-from jaxtyping import Float, Float32
+from jaxtyping import Float, Float32, Int
 
 from cowin.conventions import wrap_angle
 from cowin.data.config import AugmentConfig
@@ -104,6 +105,44 @@ def jitter(cloud: LabelledCloud, std: float, rng: np.random.Generator) -> Labell
     return replace(cloud, points=_with_xyz(cloud, cloud.points[:, :3] + noise))
 
 
+def beam_bands(
+    points: Float[np.ndarray, "N 4"], beams: int, elevation_deg: tuple[float, float]
+) -> Int[np.ndarray, " N"]:
+    """Each point's elevation band in ``[0, beams)``: the field of view cut into equal angles.
+
+    A stand-in for the laser index (the scans carry none): bands of (26.9 / 64) deg for the
+    HDL-64E. Rotation, flip and scaling about the sensor keep elevations, so bands computed after
+    them are the sensor's (a translation moves them slightly).
+    """
+    low, high = elevation_deg
+    elevation = np.degrees(np.arctan2(points[:, 2], np.hypot(points[:, 0], points[:, 1])))
+    band = np.floor((elevation - low) / (high - low) * beams).astype(np.int64)
+    return np.clip(band, 0, beams - 1)
+
+
+def drop_beams(
+    cloud: LabelledCloud, fraction: float, cfg: AugmentConfig, rng: np.random.Generator
+) -> LabelledCloud:
+    """Drop every point of a random ``fraction`` of the elevation bands (dead or weak lasers)."""
+    dropped = rng.random(cfg.beams) < fraction
+    return select_points(cloud, ~dropped[beam_bands(cloud.points, cfg.beams, cfg.elevation_deg)])
+
+
+def perturb_intensity(
+    cloud: LabelledCloud, cfg: AugmentConfig, rng: np.random.Generator
+) -> LabelledCloud:
+    """Gaussian noise on the intensities, a random share of zero returns, and with probability
+    ``intensity_drop_scan`` a scan without intensities (zeros), in [0, 1]."""
+    intensity = cloud.points[:, 3].astype(np.float64)
+    intensity = intensity + rng.normal(0.0, 1.0, len(intensity)) * cfg.intensity_std
+    intensity[rng.random(len(intensity)) < cfg.intensity_zero] = 0.0
+    if rng.random() < cfg.intensity_drop_scan:
+        intensity[:] = 0.0
+    points = cloud.points.copy()
+    points[:, 3] = np.clip(intensity, 0.0, 1.0)
+    return replace(cloud, points=points)
+
+
 def augment(cloud: LabelledCloud, cfg: AugmentConfig, rng: np.random.Generator) -> LabelledCloud:
     """The configured random augmentation of one training cloud (gt sampling is separate).
 
@@ -129,4 +168,8 @@ def augment(cloud: LabelledCloud, cfg: AugmentConfig, rng: np.random.Generator) 
         cloud = drop_points(cloud, cfg.point_dropout, rng)
     if cfg.jitter_std > 0.0:
         cloud = jitter(cloud, cfg.jitter_std, rng)
+    if cfg.beam_dropout > 0.0:  # after every earlier draw: switching it on leaves them alone
+        cloud = drop_beams(cloud, cfg.beam_dropout, cfg, rng)
+    if max(cfg.intensity_std, cfg.intensity_zero, cfg.intensity_drop_scan) > 0.0:
+        cloud = perturb_intensity(cloud, cfg, rng)
     return cloud

@@ -129,6 +129,13 @@ class AugmentConfig:
     translation_std: tuple[float, float, float] = (0.0, 0.0, 0.0)  # metres
     point_dropout: float = 0.0  # fraction of points dropped at random
     jitter_std: float = 0.0  # metres of Gaussian noise on x, y, z
+    # Sensor-side, against the sim-to-real gap (issue 10; docs/results.md, "Probing the causes"):
+    intensity_std: float = 0.0  # Gaussian noise on each intensity, result clipped to [0, 1]
+    intensity_zero: float = 0.0  # fraction of returns whose intensity becomes 0 (KITTI: ~10 %)
+    intensity_drop_scan: float = 0.0  # probability that a scan's intensities are all 0
+    beam_dropout: float = 0.0  # fraction of the laser rings (elevation bands) dropped per scan
+    beams: int = 64  # elevation bands the field of view is cut into (HDL-64E: 64 lasers)
+    elevation_deg: tuple[float, float] = (-24.9, 2.0)  # the sensor's field of view (HDL-64E)
     gt_sampling: GtSamplingConfig = field(default_factory=GtSamplingConfig)
 
     def __post_init__(self) -> None:
@@ -141,3 +148,12 @@ class AugmentConfig:
             raise ConfigError("augment.rotation_deg, jitter_std and translation_std must be >= 0")
         if not 0 <= self.point_dropout < 1:
             raise ConfigError(f"augment.point_dropout must lie in [0, 1), got {self.point_dropout}")
+        for name in ("intensity_zero", "intensity_drop_scan", "beam_dropout"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ConfigError(f"augment.{name} must lie in [0, 1), got {getattr(self, name)}")
+        if self.intensity_std < 0 or self.beams < 1:
+            raise ConfigError("augment.intensity_std must be >= 0 and augment.beams >= 1")
+        if not self.elevation_deg[0] < self.elevation_deg[1]:
+            raise ConfigError(
+                f"augment.elevation_deg must be (low, high), low < high: {self.elevation_deg}"
+            )

@@ -4,13 +4,14 @@
 MaskEmbeddingHead(q_i)`` a ``mask_dim`` embedding, and the mask logits are its dot product with the
 per-pixel features: ``M_i = sigma(m_i . PixelFeatures)``. The sigmoid is left to the loss and to
 inference; the heads return logits. Both heads are shared by all layers (Mask2Former). The dense
-product is formed only on demand (`cowin.structures.Predictions.mask_logits`) and, for masked
-attention, on area-pooled features (`attention_keep`).
+product is formed only on demand (`cowin.structures.Predictions.mask_logits`), for masked
+attention on area-pooled features (`attention_keep`), and at inference for the queries that
+post-processing keeps only (`kept_mask_logits`, §3.5).
 """
 
 import torch.nn.functional as F
 from einops import einsum
-from jaxtyping import Bool, Float
+from jaxtyping import Bool, Float, Int
 from torch import Tensor, nn
 
 
@@ -42,6 +43,21 @@ def mask_logits(
 ) -> Float[Tensor, "B Q Y X"]:
     """``m_i . PixelFeatures`` at every cell: one batched matrix product (B, Q, C) x (B, C, Y*X)."""
     return einsum(embedding, pixel, "b q c, b c y x -> b q y x")
+
+
+def kept_mask_logits(
+    embedding: Float[Tensor, "Q E"], pixel: Float[Tensor, "E Y X"], kept: Int[Tensor, " D"]
+) -> Float[Tensor, "D Y X"]:
+    """The mask logits of the ``kept`` queries of one sample only: (D, E) x (E, Y*X).
+
+    At inference only the queries that pass the class-score threshold need a mask (§3.5), a few
+    of the Q = 100, so this skips most of the 2 GFLOP, 64 MB dense product at 400 x 400. Row by
+    row it is the same dot product as `mask_logits`, but BLAS may take another kernel for a
+    handful of rows (MKL on an AVX2 CPU does for 1 to 3, and matches bit for bit from 4): a
+    different summation order, about 1e-6 at unit scale, so a cell whose logit lies that close
+    to the mask threshold could flip.
+    """
+    return einsum(embedding[kept], pixel, "d e, e y x -> d y x")
 
 
 def attention_keep(

@@ -1,8 +1,10 @@
 """The Python front door: ``cowin.load(checkpoint)`` -> `Predictor`; ``predict(points)`` (§3.5).
 
     points (N, 4) x, y, z, intensity (LiDAR frame) | a list of them
-      -> the network (one batch)  -> class logits (B, Q, K+1), mask logits (B, Q, Y, X)
-      -> post-processing (§3.5)   -> per scan: masks on the BEV grid, footprint polygons, BEV boxes
+      -> the network (one batch)  -> class logits (B, Q, K+1), mask embeddings (B, Q, E),
+                                     pixel embedding (B, E, Y, X)
+      -> post-processing (§3.5)   -> per scan: the kept queries' masks (D, Y, X) only, footprint
+                                     polygons, BEV boxes
       -> heights from the points  -> oriented 3D boxes (x, y, z, dx, dy, dz, yaw)
 
 The config travels inside the checkpoint (`cowin.train.checkpoint`, read with
@@ -24,7 +26,7 @@ from cowin.errors import CowinError
 from cowin.eval.prediction_files import FrameRecord
 from cowin.geometry import BevGrid
 from cowin.inference.heights import boxes_with_heights
-from cowin.inference.postprocess import postprocess
+from cowin.inference.postprocess import Detections, postprocess, postprocess_embeddings
 from cowin.structures import PointBatch, Predictions
 
 REPO = Path(__file__).resolve().parents[3]
@@ -128,8 +130,26 @@ class Predictor:
         mask_logits: Float[Tensor, "Q Y X"],
         points: Float[np.ndarray, "N 4"],
     ) -> ScanDetections:
-        """One scan's detections from its logits (also for logits of an exported graph)."""
+        """One scan's detections from its dense logits (e.g. the outputs of an exported graph)."""
         found = postprocess(class_logits, mask_logits, self.grid, **vars(self.cfg.postprocess))
+        return self._scan_detections(found, points)
+
+    def decode_sample(
+        self, outputs: Predictions, b: int, points: Float[np.ndarray, "N 4"]
+    ) -> ScanDetections:
+        """Scan ``b``'s detections, the masks formed for its kept queries only (§3.5)."""
+        found = postprocess_embeddings(
+            outputs.class_logits[b],
+            outputs.mask_embedding[b],
+            outputs.pixel_embedding[b],
+            self.grid,
+            **vars(self.cfg.postprocess),
+        )
+        return self._scan_detections(found, points)
+
+    def _scan_detections(
+        self, found: Detections, points: Float[np.ndarray, "N 4"]
+    ) -> ScanDetections:
         roi = self.cfg.model.grid.roi
         in_roi = points[roi.contains(points)]  # heights from the points the model saw
         boxes = boxes_with_heights(found.boxes, in_roi, roi.z_range)
@@ -154,12 +174,8 @@ class Predictor:
         if not scans:
             return []
         clouds = [as_points(scan) for scan in scans]
-        outputs = self.forward(clouds)
-        mask_logits = outputs.mask_logits  # (B, Q, Y, X), built once for the batch
-        return [
-            self.decode(outputs.class_logits[b], mask_logits[b], points)
-            for b, points in enumerate(clouds)
-        ]
+        outputs = self.forward(clouds)  # no dense (B, Q, Y, X) masks: only the kept queries'
+        return [self.decode_sample(outputs, b, points) for b, points in enumerate(clouds)]
 
 
 def resolve_device(device: str) -> torch.device:

@@ -53,6 +53,8 @@ class ScanModel(nn.Module):
     ) -> tuple[Float[Tensor, "1 Q K1"], Float[Tensor, "1 Q Y X"]]:
         batch_index = torch.zeros(points.shape[0], dtype=torch.int64, device=points.device)
         predictions = self.model(PointBatch(points, batch_index, 1))
+        # all Q masks, not the kept queries' (`postprocess_embeddings`): the graph's outputs have
+        # fixed shapes, and the runtime's post-processing applies the score threshold itself
         return predictions.class_logits, predictions.mask_logits
 
 

@@ -5,9 +5,12 @@ real classes (softmax over K+1 logits, the last being "no object") exceeds ``sco
 duplicates are removed by mask-IoU NMS (greedy in score order, class-agnostic because two vehicles
 cannot occupy the same ground); each kept mask gets an oriented box and a footprint polygon.
 
-* Score: the class probability; with ``mask_score=True`` it is multiplied by the mean mask
-  probability inside the binary mask (Mask2Former's instance score). The threshold tau is always
-  applied to the class probability, as the paper writes it.
+* Score (the ranking that AP sees; the paper defines only the keep rule): with ``mask_score=True``
+  (the default) the class probability times the mean mask probability inside the binary mask
+  (Mask2Former's instance score); with ``False`` the class probability alone. The threshold tau is
+  always applied to the class probability, as the paper writes it. On held-out synthetic scenes of
+  an under-trained model (docs/results.md), the class probabilities of nearly all kept queries sit
+  at 0.95-0.97 and do not rank them; the mask term does.
 * Box ``(x, y, length, width, heading)``: `cowin.geometry.mask_min_area_rect` of the mask's cell
   corners, length along the longer side. The rectangle fixes the heading only up to 180 degrees; we
   point it towards the half of the box holding the mask's centre of mass when that centroid lies
@@ -15,8 +18,19 @@ cannot occupy the same ground); each kept mask gets an oriented box and a footpr
   otherwise keep the direction with a non-negative x component (towards +x, the forward direction
   of most vehicles in a forward-looking ROI). A symmetric mask therefore keeps a 180-degree
   ambiguity: AP is unaffected, Waymo's mAPH pays for it.
+* Components (``components="largest"``, the default; our reading, not in the paper): a vehicle's
+  footprint is one connected region, so a kept query's binary mask keeps only its 8-connected
+  component of largest probability mass (before NMS and the score); an under-trained query often
+  spreads over several vehicles, and the hull of all its pieces then covers none of them.
+  ``"all"`` keeps the mask as predicted (the paper's literal reading).
 * Footprint: the convex hull of the mask cells' corners (``footprint="hull"``) or the box's four
   corners (``footprint="box"``), metres, counter-clockwise.
+
+Masks are needed only for the queries above tau, so everything after the class scores runs on
+those D queries: `postprocess` slices them out of dense ``(Q, Y, X)`` logits (an exported graph's
+output), `postprocess_embeddings` forms only their D mask products from the decoder's embeddings
+(inference's path: D is a few of the Q = 100). Both share `_detections`, so they agree as far as
+the mask logits do (`cowin.decoder.heads.kept_mask_logits`).
 
 Thresholding, NMS's IoU matrix (a matrix product of the flattened masks) and the score reductions
 run on the logits' device; only the kept masks go to the CPU for the geometry.
@@ -29,12 +43,16 @@ from typing import Literal
 import numpy as np
 import torch
 from jaxtyping import Bool, Float, Int
+from scipy import ndimage
 from torch import Tensor
 
+from cowin.decoder.heads import kept_mask_logits
 from cowin.eval.prediction_files import FrameRecord
 from cowin.geometry import BevGrid, bev_corners, convex_hull, mask_cell_corners, mask_min_area_rect
 
 Footprint = Literal["hull", "box"]
+Components = Literal["all", "largest"]
+EIGHT_NEIGHBOURS = np.ones((3, 3), dtype=bool)  # a rotated vehicle's cells touch at corners
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,7 +62,8 @@ class PostprocessConfig:
     score_threshold: float = 0.5
     nms_iou: float = 0.5
     mask_threshold: float = 0.5
-    mask_score: bool = False
+    mask_score: bool = True  # Mask2Former's instance score; the paper names no ranking score
+    components: Components = "largest"  # our reading (module docstring); "all": as predicted
     footprint: Footprint = "hull"
     heading_margin: float = 0.05
 
@@ -106,6 +125,21 @@ def mask_nms(
     return order[torch.tensor(kept, dtype=torch.long, device=order.device)]
 
 
+def largest_components(
+    masks: Bool[Tensor, "D Y X"], mask_probs: Float[Tensor, "D Y X"]
+) -> Bool[Tensor, "D Y X"]:
+    """Each mask reduced to its 8-connected component of largest probability mass."""
+    out = torch.zeros_like(masks)
+    masks_np, probs_np = masks.cpu().numpy(), mask_probs.float().cpu().numpy()
+    for d, (mask, probs) in enumerate(zip(masks_np, probs_np, strict=True)):
+        regions, count = ndimage.label(mask, structure=EIGHT_NEIGHBOURS)
+        if count == 0:
+            continue
+        mass = ndimage.sum_labels(probs, regions, index=np.arange(1, count + 1))
+        out[d] = torch.from_numpy(regions == 1 + int(np.argmax(mass)))
+    return out
+
+
 def _geometry(
     grid: BevGrid, masks: np.ndarray, footprint: Footprint, margin: float
 ) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -123,6 +157,61 @@ def _geometry(
     return boxes, polygons
 
 
+def query_scores(
+    class_logits: Float[Tensor, "Q K1"],
+) -> tuple[Float[Tensor, " Q"], Int[Tensor, " Q"]]:
+    """Each query's highest probability over the K real classes, and that class."""
+    probs = class_logits.float().softmax(dim=-1)[:, :-1]  # drop the no-object class
+    return probs.max(dim=-1)
+
+
+def kept_queries(class_scores: Float[Tensor, " Q"], score_threshold: float) -> Int[Tensor, " D"]:
+    """§3.5's ``max_k c_ik > tau``: the queries whose masks are needed, in increasing order."""
+    return torch.nonzero(class_scores > score_threshold).flatten()
+
+
+def _detections(
+    grid: BevGrid,
+    class_scores: Float[Tensor, " Q"],
+    labels: Int[Tensor, " Q"],
+    kept: Int[Tensor, " D"],
+    mask_logits: Float[Tensor, "D Y X"],
+    *,
+    nms_iou: float,
+    mask_threshold: float,
+    mask_score: bool,
+    components: Components,
+    footprint: Footprint,
+    heading_margin: float,
+) -> Detections:
+    """The detections among the ``kept`` queries, given the mask logits of those queries only."""
+    mask_probs = mask_logits.float().sigmoid()
+    masks = mask_probs > mask_threshold
+    if components == "largest":  # before the score and NMS (module docstring)
+        masks = largest_components(masks, mask_probs)
+    cells = masks.flatten(1).sum(dim=1)
+    scores = class_scores[kept]
+    if mask_score:
+        inside = (mask_probs * masks).flatten(1).sum(dim=1) / cells.clamp(min=1)
+        scores = scores * inside
+    index = torch.nonzero(cells > 0).flatten()  # an empty mask has no footprint
+    index = index[mask_nms(masks[index], scores[index], nms_iou)]
+    masks_np = masks[index].cpu().numpy()
+    boxes, polygons = _geometry(grid, masks_np, footprint, heading_margin)
+    return Detections(
+        labels=labels[kept][index].cpu().numpy().astype(np.int64),
+        scores=scores[index].cpu().numpy().astype(np.float64),
+        masks=masks_np,
+        boxes=boxes,
+        polygons=polygons,
+    )
+
+
+def _check_grid(mask_shape: tuple[int, ...], grid: BevGrid) -> None:
+    if tuple(mask_shape) != grid.shape:
+        raise ValueError(f"mask logits {tuple(mask_shape)} do not match grid {grid.shape}")
+
+
 def postprocess(
     class_logits: Float[Tensor, "Q K1"],
     mask_logits: Float[Tensor, "Q Y X"],
@@ -131,34 +220,47 @@ def postprocess(
     score_threshold: float = 0.5,
     nms_iou: float = 0.5,
     mask_threshold: float = 0.5,
-    mask_score: bool = False,
+    mask_score: bool = True,
+    components: Components = "largest",
     footprint: Footprint = "hull",
     heading_margin: float = 0.05,
 ) -> Detections:
     """Detections of one frame from its query logits (class logits include "no object" last)."""
-    if tuple(mask_logits.shape[1:]) != grid.shape:
-        raise ValueError(
-            f"mask logits {tuple(mask_logits.shape[1:])} do not match grid {grid.shape}"
-        )
+    _check_grid(mask_logits.shape[1:], grid)
     with torch.no_grad():
-        probs = class_logits.float().softmax(dim=-1)[:, :-1]  # drop the no-object class
-        class_scores, labels = probs.max(dim=-1)
-        mask_probs = mask_logits.float().sigmoid()
-        masks = mask_probs > mask_threshold
-        cells = masks.flatten(1).sum(dim=1)
-        keep = (class_scores > score_threshold) & (cells > 0)  # an empty mask has no footprint
-        scores = class_scores
-        if mask_score:
-            inside = (mask_probs * masks).flatten(1).sum(dim=1) / cells.clamp(min=1)
-            scores = class_scores * inside
-        index = torch.nonzero(keep).flatten()
-        index = index[mask_nms(masks[index], scores[index], nms_iou)]
-        masks_np = masks[index].cpu().numpy()
-        boxes, polygons = _geometry(grid, masks_np, footprint, heading_margin)
-        return Detections(
-            labels=labels[index].cpu().numpy().astype(np.int64),
-            scores=scores[index].cpu().numpy().astype(np.float64),
-            masks=masks_np,
-            boxes=boxes,
-            polygons=polygons,
-        )
+        class_scores, labels = query_scores(class_logits)
+        kept = kept_queries(class_scores, score_threshold)
+        return _detections(
+            grid, class_scores, labels, kept, mask_logits[kept], nms_iou=nms_iou,
+            mask_threshold=mask_threshold, mask_score=mask_score, components=components,
+            footprint=footprint, heading_margin=heading_margin,
+        )  # fmt: skip
+
+
+def postprocess_embeddings(
+    class_logits: Float[Tensor, "Q K1"],
+    mask_embedding: Float[Tensor, "Q E"],
+    pixel_embedding: Float[Tensor, "E Y X"],
+    grid: BevGrid,
+    *,
+    score_threshold: float = 0.5,
+    nms_iou: float = 0.5,
+    mask_threshold: float = 0.5,
+    mask_score: bool = True,
+    components: Components = "largest",
+    footprint: Footprint = "hull",
+    heading_margin: float = 0.05,
+) -> Detections:
+    """`postprocess` of the masks ``mask_embedding . pixel_embedding``, formed for the kept
+    queries only: the class scores first, then the mask product of the D queries above the
+    threshold instead of all Q (inference's path; the same detections, see `kept_mask_logits`)."""
+    _check_grid(pixel_embedding.shape[1:], grid)
+    with torch.no_grad():
+        class_scores, labels = query_scores(class_logits)
+        kept = kept_queries(class_scores, score_threshold)
+        mask_logits = kept_mask_logits(mask_embedding, pixel_embedding, kept)  # (D, Y, X)
+        return _detections(
+            grid, class_scores, labels, kept, mask_logits, nms_iou=nms_iou,
+            mask_threshold=mask_threshold, mask_score=mask_score, components=components,
+            footprint=footprint, heading_margin=heading_margin,
+        )  # fmt: skip

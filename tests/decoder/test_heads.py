@@ -1,0 +1,44 @@
+"""The kept queries' mask product equals the dense one on those queries (§3.3, §3.5)."""
+
+import pytest
+import torch
+
+from cowin.decoder.heads import kept_mask_logits, mask_logits
+
+B, Q, E, Y, X = 2, 12, 8, 20, 16
+
+
+def embeddings(seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    gen = torch.Generator().manual_seed(seed)
+    return torch.randn(B, Q, E, generator=gen), torch.randn(B, E, Y, X, generator=gen)
+
+
+@pytest.mark.parametrize(
+    "kept",
+    [
+        [],  # nothing passes the threshold
+        list(range(Q)),  # everything does
+        [5],  # 1 to 3 rows: MKL takes another kernel for so few (module docstring)
+        [0, 11],
+        [2, 3, 7],
+        [1, 4, 6, 8, 9, 10],
+    ],
+)
+def test_kept_rows_equal_the_dense_product_in_every_sample(kept):
+    embedding, pixel = embeddings()
+    dense = mask_logits(embedding, pixel)  # (B, Q, Y, X)
+    index = torch.tensor(kept, dtype=torch.long)
+    for b in range(B):
+        got = kept_mask_logits(embedding[b], pixel[b], index)
+        assert got.shape == (len(kept), Y, X)
+        torch.testing.assert_close(got, dense[b, index], atol=1e-5, rtol=0)
+
+
+def test_kept_rows_follow_the_index_and_the_sample():
+    embedding, pixel = embeddings()
+    index = torch.tensor([7, 2])  # any order: row d is query kept[d]
+    got = kept_mask_logits(embedding[1], pixel[1], index)
+    explicit = torch.stack([(embedding[1, q, :, None, None] * pixel[1]).sum(0) for q in (7, 2)])
+    torch.testing.assert_close(got, explicit, atol=1e-5, rtol=0)
+    other = kept_mask_logits(embedding[1], pixel[0], index)  # another sample's pixel features
+    assert not torch.allclose(got, other)
