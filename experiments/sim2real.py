@@ -58,9 +58,12 @@ def match_intensity(points: Points, reference: np.ndarray) -> Points:
     return out
 
 
+ROW_STEP = {"half_density": 2}  # probes that keep every k-th point (the label files follow)
+
+
 def probes(reference: np.ndarray) -> dict[str, Callable[[Points], Points]]:
-    """Each probe maps a scan's points to new points; one that drops points keeps a prefix-free
-    subset (``half_density``: every other row), applied alike to the per-point label files."""
+    """Each probe maps a scan's points to new points; one that drops points keeps every k-th row
+    (`ROW_STEP`), so that `rewrite` can thin the per-point label files alike."""
 
     def shift(dz: float) -> Callable[[Points], Points]:
         return lambda p: p + np.array([0.0, 0.0, dz, 0.0], dtype=np.float32)
@@ -74,11 +77,8 @@ def probes(reference: np.ndarray) -> dict[str, Callable[[Points], Points]]:
         "intensity_matched": lambda p: match_intensity(p, reference),
         "z_up": shift(0.1),
         "z_down": shift(-0.1),
-        "half_density": lambda p: p[::2],
+        "half_density": lambda p: p[:: ROW_STEP["half_density"]],
     }
-
-
-ROW_STEP = {"half_density": 2}  # probes that keep every k-th point (labels follow)
 
 
 def rewrite(probe: str, transform: Callable[[Points], Points], out: Path) -> None:

@@ -108,3 +108,22 @@ def test_export_of_a_missing_checkpoint_is_one_line(tmp_path: Path) -> None:
     assert result.output.strip().splitlines() == [
         f"error: {tmp_path / 'none.pt'}: checkpoint not found"
     ]
+
+
+def test_same_detections_tolerances() -> None:
+    """Scores may differ within SCORE_TOLERANCE (the mask score averages mask probabilities);
+    masks and labels must be equal, boxes within BOX_TOLERANCE."""
+    from cowin.inference.postprocess import Detections
+
+    def detections(score: float, x: float = 1.0, cell: int = 0) -> Detections:
+        masks = np.zeros((1, 4, 4), dtype=bool)
+        masks[0, cell, cell] = True
+        boxes = np.array([[x, 0.0, 4.0, 2.0, 0.0]])
+        return Detections(labels=np.zeros(1, dtype=np.int64), scores=np.array([score]),
+                          masks=masks, boxes=boxes, polygons=[np.zeros((4, 2))])  # fmt: skip
+
+    same = onnx_export._same
+    assert same(detections(0.9), detections(0.9 + onnx_export.SCORE_TOLERANCE / 2))
+    assert not same(detections(0.9), detections(0.9 + 2 * onnx_export.SCORE_TOLERANCE))
+    assert not same(detections(0.9), detections(0.9, x=1.0 + 2 * onnx_export.BOX_TOLERANCE))
+    assert not same(detections(0.9), detections(0.9, cell=1))

@@ -184,10 +184,13 @@ class Parity:
     mask_scale: float  # max |mask logit| of PyTorch: the size the difference is relative to
     flipped_cells: int  # (query, cell) pairs on either side of the mask threshold, all queries
     detections: int  # PyTorch's count after post-processing
-    same_detections: bool  # same labels and masks, scores and boxes within `DETECTION_TOLERANCE`
+    same_detections: bool  # same labels and masks; scores and boxes within the tolerances below
 
 
-DETECTION_TOLERANCE = 1e-4  # scores (probabilities) and boxes (metres, radians)
+BOX_TOLERANCE = 1e-4  # metres, radians
+# The mask score (the default) averages sigmoid(mask logit) over the mask: sigmoid' <= 1/4, and
+# mask logits of a trained model agree to ~1e-2 (their scale reaches ~600), so 1e-3 on scores.
+SCORE_TOLERANCE = 1e-3
 
 
 def _same(torch_side: Detections, onnx_side: Detections) -> bool:
@@ -196,8 +199,8 @@ def _same(torch_side: Detections, onnx_side: Detections) -> bool:
     return bool(
         np.array_equal(torch_side.labels, onnx_side.labels)
         and np.array_equal(torch_side.masks, onnx_side.masks)
-        and np.allclose(torch_side.scores, onnx_side.scores, rtol=0, atol=DETECTION_TOLERANCE)
-        and np.allclose(torch_side.boxes, onnx_side.boxes, rtol=0, atol=DETECTION_TOLERANCE)
+        and np.allclose(torch_side.scores, onnx_side.scores, rtol=0, atol=SCORE_TOLERANCE)
+        and np.allclose(torch_side.boxes, onnx_side.boxes, rtol=0, atol=BOX_TOLERANCE)
     )
 
 
