@@ -1,5 +1,6 @@
 """Every YAML in configs/ loads as an experiment and builds; the ablation rows add one part each."""
 
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -112,6 +113,7 @@ def test_the_synthetic_config_runs_a_forward():
 
 
 AUGMENT_ROWS = {"sim2real_cpu"}  # the same model, trained with more augmentation
+SEED_ROWS = {"cowin_seed1_cpu": "../kitti_cpu", "baseline_seed1_cpu": "baseline_cpu"}  # row: its twin
 
 
 def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
@@ -123,6 +125,8 @@ def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
     assert {p.stem for p in rows} >= {"baseline_cpu", "afn_cpu", "spcn_cpu", "ggit_cpu"}
     assert {p.stem for p in rows} >= AUGMENT_ROWS
     for path in rows:
+        if path.stem in SEED_ROWS:
+            continue  # test_second_seed_rows_change_the_training_seed_only
         row = load_experiment(path)
         changed = "augment" if path.stem in AUGMENT_ROWS else "model"
         assert getattr(row, changed) != getattr(main, changed), path
@@ -130,6 +134,18 @@ def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
         for section in ("model", "train", "data", "targets", "augment", "loss"):
             if section != changed:
                 assert getattr(row, section) == getattr(main, section), (path, section)
+
+
+def test_second_seed_rows_change_the_training_seed_only():
+    """Issue 10: a second-seed row is its twin with another ``train.seed`` and nothing else, so
+    the two runs' gap is run-to-run spread."""
+    for stem, twin in SEED_ROWS.items():
+        row = load_experiment(CONFIGS / "results" / f"{stem}.yaml")
+        base = load_experiment((CONFIGS / "results" / f"{twin}.yaml").resolve())
+        assert row.train.seed != base.train.seed, stem
+        assert replace(row.train, seed=base.train.seed) == base.train, stem
+        for section in ("model", "data", "targets", "augment", "loss", "postprocess"):
+            assert getattr(row, section) == getattr(base, section), (stem, section)
 
 
 def test_cpu_budget_grid_covers_kittis_labelled_view():
