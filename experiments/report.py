@@ -26,8 +26,8 @@ MODELS = (
         "Co-Win, window position term off (literal paper)",
         "configs/results/no_cpe_cpu.yaml",
     ),
-    ("baseline_seed1", "baseline, seed 1", "configs/results/baseline_cpu.yaml"),
-    ("cowin_seed1", "Co-Win (full), seed 1", "configs/kitti_cpu.yaml"),
+    ("baseline_seed1", "baseline, seed 1", "configs/results/baseline_seed1_cpu.yaml"),
+    ("cowin_seed1", "Co-Win (full), seed 1", "configs/results/cowin_seed1_cpu.yaml"),
     (
         "sim2real",
         "Co-Win (full), sim-to-real augmentation",
@@ -102,6 +102,43 @@ def val_table(folder: Path, models: tuple[str, ...] = ALL) -> list[str]:
             f"| {_num(m['miou'])} | {_num(m['iou_vehicle'])} | {m['num_gt']:.0f} "
             f"| {m['num_pred']:.0f} | `docs/results/val_{name}.json` |"
         )
+    return lines
+
+
+SEED_PAIRS = (("baseline", "baseline_seed1"), ("cowin", "cowin_seed1"))
+SPREAD_METRICS = (
+    ("mask AP", "mask_ap", 1),
+    ("mask AP50", "mask_ap50", 1),
+    ("mask AP70", "mask_ap70", 1),
+    ("mIoU", "miou", 1),
+    ("footprint IoU, >= 30 % visible", None, 3),
+)
+
+
+def _spread_value(result: dict | None, key: str | None) -> float | None:
+    if result is None:
+        return None
+    if key is None:
+        done = result.get("completion")
+        return None if done is None else done["mean_iou_visible_30"]
+    return result["metrics"][key]
+
+
+def seed_table(folder: Path) -> list[str]:
+    """The run-to-run spread: seed 0 and seed 1 of the baseline and of Co-Win, same schedule."""
+    lines = [
+        "| row | metric | seed 0 | seed 1 | seed 1 - seed 0 |",
+        "|---|---|---|---|---|",
+    ]
+    for first, second in SEED_PAIRS:
+        runs = _load(folder, f"val_{first}"), _load(folder, f"val_{second}")
+        for title, key, digits in SPREAD_METRICS:
+            a, b = (_spread_value(run, key) for run in runs)
+            gap = None if a is None or b is None else b - a
+            lines.append(
+                f"| {LABELS[first]} | {title} | {_num(a, digits)} "
+                f"| {_num(b, digits) if b is not None else 'not run'} | {_num(gap, digits)} |"
+            )
     return lines
 
 
@@ -349,6 +386,7 @@ def write_report(folder: Path, page: Path) -> None:
         targets="\n".join(targets_table(folder)),
         training="\n".join(training_table(folder)),
         val="\n".join(val_table(folder)),
+        seeds="\n".join(seed_table(folder)),
         kitti_synthetic="\n".join(kitti_table(folder, "kitti", pair)),
         completion="\n".join(completion_table(folder, pair)),
         real_kitti="\n".join(kitti_table(folder, "real", real)),

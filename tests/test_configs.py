@@ -113,7 +113,8 @@ def test_the_synthetic_config_runs_a_forward():
 
 
 AUGMENT_ROWS = {"sim2real_cpu"}  # the same model, trained with more augmentation
-SEED_ROWS = {"cowin_seed1_cpu": "../kitti_cpu", "baseline_seed1_cpu": "baseline_cpu"}  # row: its twin
+# a second-seed row and the row it repeats
+SEED_ROWS = {"cowin_seed1_cpu": "../kitti_cpu", "baseline_seed1_cpu": "baseline_cpu"}
 
 
 def test_cpu_budget_rows_share_grid_schedule_data_and_seed():

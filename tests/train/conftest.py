@@ -36,3 +36,9 @@ def small_config() -> Callable[..., ExperimentConfig]:
         return load_experiment(REPO / "configs" / "tiny.yaml", [*SMALL_WORLD, *extra])
 
     return build
+
+
+@pytest.fixture
+def small_world() -> list[str]:
+    """`SMALL_WORLD`'s overrides themselves, for a child process that loads the config."""
+    return list(SMALL_WORLD)

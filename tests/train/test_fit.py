@@ -1,12 +1,16 @@
 """The trainer end to end on the tiny config and the streamed synthetic world."""
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 import torch
 
 from cowin.train.trainer import fit
+
+REPO = Path(__file__).resolve().parents[2]
 
 
 def train_losses(run: Path) -> dict[int, dict[str, float]]:
@@ -73,3 +77,34 @@ def test_non_finite_steps_are_skipped_and_counted(tmp_path: Path, small_config) 
         if "running" not in k and "num_batches" not in k and not torch.equal(initial[k], after[k])
     ]
     assert changed == []
+
+
+TRAIN_CHILD = """
+import sys
+from pathlib import Path
+from cowin.experiment import load_experiment
+from cowin.train.trainer import fit
+
+out, overrides = Path(sys.argv[1]), sys.argv[2:]
+cfg = load_experiment("configs/tiny.yaml", [*overrides, "train.steps=2"])
+fit(cfg, out / "eager", progress=False)
+fit(cfg, out / "compiled", progress=False, compile=("backbone", "pixel_decoder"))
+"""
+
+
+@pytest.mark.slow
+def test_training_with_compile_matches_eager(tmp_path: Path, small_world: list[str]) -> None:
+    # a child process: the suite's jaxtyping hook wraps cowin in beartype, which dynamo cannot trace
+    done = subprocess.run(
+        [sys.executable, "-c", TRAIN_CHILD, str(tmp_path), *small_world],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    a = torch.load(tmp_path / "eager" / "last.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "compiled" / "last.pt", weights_only=True)["model"]
+    assert list(a) == list(b)  # the compiled run's checkpoint has the plain names
+    for name in a:
+        torch.testing.assert_close(b[name], a[name], atol=1e-4, rtol=1e-3)

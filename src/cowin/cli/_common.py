@@ -21,6 +21,11 @@ from cowin.errors import CowinError
 P = ParamSpec("P")
 R = TypeVar("R")
 
+COMPILE_HELP = (
+    "torch.compile parts of the model: none (eager, the default), all, or a comma list of "
+    "encoder, backbone, pixel_decoder, decoder_layers (benchmarks/bench_compile.py)."
+)
+
 
 def user_errors(func: Callable[P, R]) -> Callable[P, R]:
     """Turn a `CowinError` raised by a command into ``error: <message>`` and exit code 2."""

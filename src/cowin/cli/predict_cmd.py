@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from cowin.cli._common import user_errors
+from cowin.cli._common import COMPILE_HELP, user_errors
 
 
 @user_errors
@@ -40,6 +40,7 @@ def predict(
     precision: Annotated[
         str, typer.Option("--precision", help="auto (bf16 where native), fp32 or bf16.")
     ] = "auto",
+    compile: Annotated[str, typer.Option("--compile", help=COMPILE_HELP)] = "none",
     overrides: Annotated[
         list[str] | None,
         typer.Option("--set", help="Override e.g. postprocess.score_threshold=0.3"),
@@ -47,6 +48,7 @@ def predict(
     progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
 ) -> None:
     """Predict vehicles (masks, footprints, 3D boxes) and write frames, KITTI results, pictures."""
+    from cowin.compiling import parse_parts
     from cowin.data.scanfile import read_transform, scan_files
     from cowin.errors import CowinError
     from cowin.inference import run
@@ -59,11 +61,16 @@ def predict(
     if transform is not None and points is None:
         raise CowinError("--transform applies to --points scans (loaders give the LiDAR frame)")
     # Everything a user can get wrong is checked before the model is loaded.
+    parts = parse_parts(compile)
     files = scan_files(points) if points is not None else []
     matrix = read_transform(transform) if transform is not None else None
     source = DatasetSplit(format=format, root=root, split=split) if format is not None else None
     predictor = load(
-        checkpoint or shipped_checkpoint(), device, precision, overrides=overrides or []
+        checkpoint or shipped_checkpoint(),
+        device,
+        precision,
+        overrides=overrides or [],
+        compile=parts,
     )
     writer = PredictionWriter(out, png=png)
     summary = (

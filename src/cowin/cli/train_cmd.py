@@ -10,7 +10,7 @@ from typing import Annotated
 
 import typer
 
-from cowin.cli._common import user_errors
+from cowin.cli._common import COMPILE_HELP, user_errors
 
 
 def data_overrides(data: str | None) -> list[str]:
@@ -67,9 +67,11 @@ def train(
         typer.Option("--max-minutes", help="Wall-clock budget; stops with a checkpoint."),
     ] = None,
     device: Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")] = "auto",
+    compile: Annotated[str, typer.Option("--compile", help=COMPILE_HELP)] = "none",
     progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
 ) -> None:
     """Train a model; a non-empty --out is refused unless --resume continues the run in it."""
+    from cowin.compiling import parse_parts
     from cowin.errors import CowinError
     from cowin.train.distributed import world_from_env
     from cowin.train.trainer import fit
@@ -78,8 +80,17 @@ def train(
         raise CowinError("--data is required: a dataset folder or 'synthetic'")
     if max_minutes is not None and not max_minutes > 0:
         raise CowinError(f"--max-minutes must be positive, got {max_minutes}")
+    parts = parse_parts(compile)
     cfg = resolve_config(config, data, overrides or [], out, resume)
-    result = fit(cfg, out, resume=resume, max_minutes=max_minutes, device=device, progress=progress)
+    result = fit(
+        cfg,
+        out,
+        resume=resume,
+        max_minutes=max_minutes,
+        device=device,
+        progress=progress,
+        compile=parts,
+    )
     if not world_from_env().is_main:
         return
     state = result.state

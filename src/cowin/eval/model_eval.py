@@ -85,7 +85,7 @@ def predict_split(
                 preds.mask_embedding[b],
                 preds.pixel_embedding[b],
                 grid,
-                **vars(post),
+                post,
             )
             gt = gt_record(sample)
             record = detections.to_record(sample.frame_id, gt.class_names)

@@ -22,6 +22,7 @@ import torch
 from jaxtyping import Bool, Float, Int
 from torch import Tensor, nn
 
+from cowin.compiling import compile_parts
 from cowin.errors import CowinError
 from cowin.eval.prediction_files import FrameRecord
 from cowin.geometry import BevGrid
@@ -131,7 +132,7 @@ class Predictor:
         points: Float[np.ndarray, "N 4"],
     ) -> ScanDetections:
         """One scan's detections from its dense logits (e.g. the outputs of an exported graph)."""
-        found = postprocess(class_logits, mask_logits, self.grid, **vars(self.cfg.postprocess))
+        found = postprocess(class_logits, mask_logits, self.grid, self.cfg.postprocess)
         return self._scan_detections(found, points)
 
     def decode_sample(
@@ -143,7 +144,7 @@ class Predictor:
             outputs.mask_embedding[b],
             outputs.pixel_embedding[b],
             self.grid,
-            **vars(self.cfg.postprocess),
+            self.cfg.postprocess,
         )
         return self._scan_detections(found, points)
 
@@ -212,12 +213,14 @@ def load(
     precision: str = "auto",
     *,
     overrides: Sequence[str] = (),
+    compile: Sequence[str] = (),
 ) -> Predictor:
     """A `Predictor` from a checkpoint of ``cowin train`` or a weights-only file.
 
     ``device``: ``"cpu"`` or ``"cuda"``; ``precision``: ``"auto"`` (bf16 where the device has it
     natively), ``"fp32"`` or ``"bf16"`` (autocast; the weights stay fp32).
 
+    ``compile`` names the parts to compile with ``torch.compile`` (`cowin.compiling.PARTS`).
     ``overrides`` change what does not touch the weights, e.g.
     ``["postprocess.score_threshold=0.3"]``. A file that is not a Co-Win checkpoint, or whose
     config or weights do not fit this version, raises `DataFormatError` with one line.
@@ -228,7 +231,9 @@ def load(
     payload = ckpt.load_checkpoint(path, resumable=False)
     cfg = ckpt.config_of(payload, path, list(overrides))
     model = ckpt.model_from_checkpoint(payload, cfg, path)
-    return Predictor(model, cfg, device=device, precision=precision, source=str(path))
+    predictor = Predictor(model, cfg, device=device, precision=precision, source=str(path))
+    compile_parts(predictor.model, compile, predictor.device)
+    return predictor
 
 
 def untrained(cfg: "ExperimentConfig", device: str = "cpu", precision: str = "auto") -> Predictor:

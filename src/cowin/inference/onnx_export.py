@@ -23,7 +23,7 @@ import logging
 import math
 import warnings
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -216,9 +216,8 @@ def compare_with_torch(
     with torch.no_grad():
         class_torch, mask_torch = ScanModel(model.eval()).forward(scan)
     class_onnx, mask_onnx = (torch.from_numpy(a) for a in run_onnx(session, points))
-    knobs = asdict(postprocess_cfg)
-    torch_side = postprocess(class_torch[0], mask_torch[0], grid, **knobs)
-    onnx_side = postprocess(class_onnx[0], mask_onnx[0], grid, **knobs)
+    torch_side = postprocess(class_torch[0], mask_torch[0], grid, postprocess_cfg)
+    onnx_side = postprocess(class_onnx[0], mask_onnx[0], grid, postprocess_cfg)
     cut = math.log(postprocess_cfg.mask_threshold / (1 - postprocess_cfg.mask_threshold))
     return Parity(
         class_logits=float((class_torch - class_onnx).abs().max()),

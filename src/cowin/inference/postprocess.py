@@ -37,7 +37,7 @@ run on the logits' device; only the kept masks go to the CPU for the geometry.
 """
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -57,7 +57,7 @@ EIGHT_NEIGHBOURS = np.ones((3, 3), dtype=bool)  # a rotated vehicle's cells touc
 
 @dataclass(frozen=True, kw_only=True)
 class PostprocessConfig:
-    """The knobs of `postprocess` (same names as its keyword arguments)."""
+    """The knobs of `postprocess` (its ``config``; each one also a keyword override there)."""
 
     score_threshold: float = 0.5
     nms_iou: float = 0.5
@@ -176,28 +176,22 @@ def _detections(
     labels: Int[Tensor, " Q"],
     kept: Int[Tensor, " D"],
     mask_logits: Float[Tensor, "D Y X"],
-    *,
-    nms_iou: float,
-    mask_threshold: float,
-    mask_score: bool,
-    components: Components,
-    footprint: Footprint,
-    heading_margin: float,
+    knobs: PostprocessConfig,
 ) -> Detections:
     """The detections among the ``kept`` queries, given the mask logits of those queries only."""
     mask_probs = mask_logits.float().sigmoid()
-    masks = mask_probs > mask_threshold
-    if components == "largest":  # before the score and NMS (module docstring)
+    masks = mask_probs > knobs.mask_threshold
+    if knobs.components == "largest":  # before the score and NMS (module docstring)
         masks = largest_components(masks, mask_probs)
     cells = masks.flatten(1).sum(dim=1)
     scores = class_scores[kept]
-    if mask_score:
+    if knobs.mask_score:
         inside = (mask_probs * masks).flatten(1).sum(dim=1) / cells.clamp(min=1)
         scores = scores * inside
     index = torch.nonzero(cells > 0).flatten()  # an empty mask has no footprint
-    index = index[mask_nms(masks[index], scores[index], nms_iou)]
+    index = index[mask_nms(masks[index], scores[index], knobs.nms_iou)]
     masks_np = masks[index].cpu().numpy()
-    boxes, polygons = _geometry(grid, masks_np, footprint, heading_margin)
+    boxes, polygons = _geometry(grid, masks_np, knobs.footprint, knobs.heading_margin)
     return Detections(
         labels=labels[kept][index].cpu().numpy().astype(np.int64),
         scores=scores[index].cpu().numpy().astype(np.float64),
@@ -205,6 +199,13 @@ def _detections(
         boxes=boxes,
         polygons=polygons,
     )
+
+
+def knobs_of(
+    config: PostprocessConfig | None, overrides: dict[str, float | bool | str]
+) -> PostprocessConfig:
+    """``config`` (or the defaults) with ``overrides``; an unknown knob is a `TypeError`."""
+    return replace(config or PostprocessConfig(), **overrides)
 
 
 def _check_grid(mask_shape: tuple[int, ...], grid: BevGrid) -> None:
@@ -216,25 +217,20 @@ def postprocess(
     class_logits: Float[Tensor, "Q K1"],
     mask_logits: Float[Tensor, "Q Y X"],
     grid: BevGrid,
-    *,
-    score_threshold: float = 0.5,
-    nms_iou: float = 0.5,
-    mask_threshold: float = 0.5,
-    mask_score: bool = True,
-    components: Components = "largest",
-    footprint: Footprint = "hull",
-    heading_margin: float = 0.05,
+    config: PostprocessConfig | None = None,
+    **overrides: float | bool | str,
 ) -> Detections:
-    """Detections of one frame from its query logits (class logits include "no object" last)."""
+    """Detections of one frame from its query logits (class logits include "no object" last).
+
+    The knobs are ``config`` (default: `PostprocessConfig`'s defaults) with ``overrides`` by
+    name, e.g. ``postprocess(c, m, grid, score_threshold=0.3)``.
+    """
     _check_grid(mask_logits.shape[1:], grid)
+    knobs = knobs_of(config, overrides)
     with torch.no_grad():
         class_scores, labels = query_scores(class_logits)
-        kept = kept_queries(class_scores, score_threshold)
-        return _detections(
-            grid, class_scores, labels, kept, mask_logits[kept], nms_iou=nms_iou,
-            mask_threshold=mask_threshold, mask_score=mask_score, components=components,
-            footprint=footprint, heading_margin=heading_margin,
-        )  # fmt: skip
+        kept = kept_queries(class_scores, knobs.score_threshold)
+        return _detections(grid, class_scores, labels, kept, mask_logits[kept], knobs)
 
 
 def postprocess_embeddings(
@@ -242,25 +238,16 @@ def postprocess_embeddings(
     mask_embedding: Float[Tensor, "Q E"],
     pixel_embedding: Float[Tensor, "E Y X"],
     grid: BevGrid,
-    *,
-    score_threshold: float = 0.5,
-    nms_iou: float = 0.5,
-    mask_threshold: float = 0.5,
-    mask_score: bool = True,
-    components: Components = "largest",
-    footprint: Footprint = "hull",
-    heading_margin: float = 0.05,
+    config: PostprocessConfig | None = None,
+    **overrides: float | bool | str,
 ) -> Detections:
     """`postprocess` of the masks ``mask_embedding . pixel_embedding``, formed for the kept
     queries only: the class scores first, then the mask product of the D queries above the
     threshold instead of all Q (inference's path; the same detections, see `kept_mask_logits`)."""
     _check_grid(pixel_embedding.shape[1:], grid)
+    knobs = knobs_of(config, overrides)
     with torch.no_grad():
         class_scores, labels = query_scores(class_logits)
-        kept = kept_queries(class_scores, score_threshold)
+        kept = kept_queries(class_scores, knobs.score_threshold)
         mask_logits = kept_mask_logits(mask_embedding, pixel_embedding, kept)  # (D, Y, X)
-        return _detections(
-            grid, class_scores, labels, kept, mask_logits, nms_iou=nms_iou,
-            mask_threshold=mask_threshold, mask_score=mask_score, components=components,
-            footprint=footprint, heading_margin=heading_margin,
-        )  # fmt: skip
+        return _detections(grid, class_scores, labels, kept, mask_logits, knobs)

@@ -12,7 +12,7 @@ import json
 import math
 import time
 import warnings
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -23,6 +23,7 @@ from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 from torch.utils.data import DataLoader, Dataset
 
+from cowin.compiling import compile_parts
 from cowin.config import to_plain
 from cowin.data.collate import TrainBatch, collate
 from cowin.data.dataset import build_dataset
@@ -142,12 +143,20 @@ def count_masks(batches: list[TrainBatch], world: World, device: torch.device) -
 class Trainer:
     """Builds everything a run needs from its config and steps it."""
 
-    def __init__(self, cfg: ExperimentConfig, run_dir: Path, world: World, device: torch.device):
+    def __init__(
+        self,
+        cfg: ExperimentConfig,
+        run_dir: Path,
+        world: World,
+        device: torch.device,
+        compile: Sequence[str] = (),
+    ):
         self.cfg, self.run_dir, self.world, self.device = cfg, run_dir, world, device
         torch.set_num_threads(cfg.train.threads or default_threads(world))
         torch.manual_seed(cfg.train.seed)  # the same initial weights on every rank
         self.grid = bev_grid(cfg.model)
         self.model = build_model(cfg.model).to(device)
+        compile_parts(self.model, compile, device)  # in place: the state dict's names stay
         self.criterion = SetCriterion(cfg.loss, cfg.model.num_classes)
         self.optimizer = build_optimizer(self.model, cfg.train)
         self.scheduler = build_scheduler(self.optimizer, cfg.train)
@@ -320,8 +329,11 @@ def fit(
     device: str = "auto",
     progress: bool = True,
     stop_after: int | None = None,
+    compile: Sequence[str] = (),
 ) -> FitResult:
     """Train (or resume) the run in ``run_dir`` until ``train.steps`` or the wall-clock budget.
+
+    ``compile``: the model parts to compile with ``torch.compile`` (`cowin.compiling.PARTS`).
 
     ``stop_after`` ends this session after that step as the budget would (a checkpoint, no final
     validation): an interruption at a known step, for resume tests and notebooks.
@@ -333,7 +345,7 @@ def fit(
     join_world(world, torch_device)
     try:
         _prepare_on_main(run_dir, cfg, resume, world, torch_device)
-        trainer = Trainer(cfg, run_dir, world, torch_device)
+        trainer = Trainer(cfg, run_dir, world, torch_device, compile)
         if resume:
             trainer.restore(run_dir / LAST)
         result = _loop(trainer, max_minutes, stop_after, tqdm, progress)
