@@ -42,3 +42,19 @@ def test_kept_rows_follow_the_index_and_the_sample():
     torch.testing.assert_close(got, explicit, atol=1e-5, rtol=0)
     other = kept_mask_logits(embedding[1], pixel[0], index)  # another sample's pixel features
     assert not torch.allclose(got, other)
+
+
+def test_kept_rows_are_an_fp32_product_of_bf16_outputs():
+    """A bf16 network's outputs (and a mix of bf16 and fp32) give fp32 logits, each the fp32 dot
+    product of the bf16 values: not rounded to bf16's 8 bits."""
+    embedding, pixel = embeddings()
+    low_e, low_p = embedding[0].bfloat16(), pixel[0].bfloat16()
+    index = torch.tensor([3, 9])
+    exact = kept_mask_logits(low_e.float(), low_p.float(), index)
+    for e, p in ((low_e, low_p), (low_e, pixel[0]), (embedding[0], low_p)):
+        got = kept_mask_logits(e, p, index)
+        assert got.dtype == torch.float32
+        reference = kept_mask_logits(e.float(), p.float(), index)
+        torch.testing.assert_close(got, reference, atol=0, rtol=0)
+    rounded = exact.bfloat16().float()
+    assert not torch.equal(exact, rounded)  # the rounding this avoids is visible at this scale

@@ -28,3 +28,36 @@ def test_it_loads_and_predicts_a_scan():
     points = rng.uniform([0, -40, -2, 0], [70, 40, 1, 1], (5000, 4)).astype(np.float32)
     found = predictor.predict(points)
     assert found.masks.shape[1:] == predictor.grid.shape
+
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(
+    strict=True,
+    reason="measured 2026-12-18 (benchmarks/bench_bf16_parity.py, docs/benchmarks/): on the "
+    "under-trained shipped checkpoint 71 of 189 fp32 detections on 8 scans have no bf16 partner "
+    "at mask IoU >= 0.95; fp32 with 0.1 % BEV noise: 4. Strict: a passing checkpoint drops this.",
+)
+def test_bf16_detections_match_fp32(monkeypatch: pytest.MonkeyPatch):
+    """Issue 11: the trained checkpoint under bf16 autocast finds what it finds in fp32 (the same
+    detections, mask IoU >= 0.95 per pair) on synthetic KITTI-layout scans. On a CPU without
+    native bf16 it is emulated: slow, but the numerics are the same."""
+    from contextlib import nullcontext
+
+    from cowin import machine
+    from cowin.eval.completion import footprint_ious
+    from cowin.synth.sequence import generate_sequence
+
+    monkeypatch.setattr(machine, "_warned_slow_bf16", set())
+    fp32 = cowin.load(SHIPPED_CHECKPOINT, precision="fp32")
+    with nullcontext() if machine.cpu_bf16_flags() else pytest.warns(UserWarning):
+        bf16 = cowin.load(SHIPPED_CHECKPOINT, precision="bf16")
+    found = 0
+    for i in range(3):
+        points = next(generate_sequence(20261218, i, 1)).frame.points
+        a, b = fp32.predict(points), bf16.predict(points)
+        assert len(a) == len(b)
+        ious = footprint_ious(a.masks, b.masks)  # each fp32 detection's best partner, 0 if none
+        assert (ious >= 0.95).all(), ious
+        found += len(a)
+    assert found >= 5  # the scans have vehicles and the model finds them

@@ -55,9 +55,10 @@ def kept_mask_logits(
     row it is the same dot product as `mask_logits`, but BLAS may take another kernel for a
     handful of rows (MKL on an AVX2 CPU does for 1 to 3, and matches bit for bit from 4): a
     different summation order, about 1e-6 at unit scale, so a cell whose logit lies that close
-    to the mask threshold could flip.
+    to the mask threshold could flip. The product runs in fp32 whatever the network's precision
+    (bf16 autocast leaves bf16 outputs, and a logit rounded to bf16 keeps 8 bits): D rows are cheap.
     """
-    return einsum(embedding[kept], pixel, "d e, e y x -> d y x")
+    return einsum(embedding[kept].float(), pixel.float(), "d e, e y x -> d y x")
 
 
 def attention_keep(
