@@ -30,7 +30,6 @@ def test_it_loads_and_predicts_a_scan():
     assert found.masks.shape[1:] == predictor.grid.shape
 
 
-
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,

@@ -23,7 +23,8 @@ R = TypeVar("R")
 
 COMPILE_HELP = (
     "torch.compile parts of the model: none (eager, the default), all, or a comma list of "
-    "encoder, backbone, pixel_decoder, decoder_layers (benchmarks/bench_compile.py)."
+    "encoder, backbone, pixel_decoder, decoder_layers; backbone,pixel_decoder,decoder_layers "
+    "pays, the encoder does not (benchmarks/bench_compile.py)."
 )
 
 
