@@ -40,7 +40,13 @@ def test_compile_parts_in_place_keeps_the_state_dict() -> None:
     same = compile_parts(model, ("backbone", "decoder_layers"), CPU)  # lazy: nothing compiles yet
     assert same is model and compiled_parts(model) == ("backbone", "decoder_layers")
     assert list(model.state_dict()) == names  # checkpoints load into eager and compiled alike
-    assert compile_parts(tiny_model(), (), CPU) is not None
+    assert compiled_parts(compile_parts(tiny_model(), (), CPU)) == ()
+    assert compiled_parts(compile_parts(tiny_model(), "pixel_decoder, backbone", CPU)) == (
+        "backbone",
+        "pixel_decoder",
+    )  # a string as --compile takes it, not its letters
+    with pytest.raises(CowinError, match="unknown part"):
+        compile_parts(tiny_model(), "bakbone", CPU)
 
 
 def test_no_cxx_compiler_is_one_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -64,8 +64,13 @@ def check_compiler(device: torch.device) -> None:
     )
 
 
-def compile_parts(model: nn.Module, parts: Sequence[str], device: torch.device) -> nn.Module:
-    """Compile ``parts`` of ``model`` in place (lazily: each graph compiles at its first call)."""
+def compile_parts(model: nn.Module, parts: str | Sequence[str], device: torch.device) -> nn.Module:
+    """Compile ``parts`` of ``model`` in place (lazily: each graph compiles at its first call).
+
+    ``parts``: names of `PARTS`, or one string as ``--compile`` takes it (``"all"``, a comma list).
+    """
+    if isinstance(parts, str):
+        parts = parse_parts(parts)
     if not parts:
         return model
     check_compiler(device)

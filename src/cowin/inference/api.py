@@ -213,14 +213,15 @@ def load(
     precision: str = "auto",
     *,
     overrides: Sequence[str] = (),
-    compile: Sequence[str] = (),
+    compile: str | Sequence[str] = (),
 ) -> Predictor:
     """A `Predictor` from a checkpoint of ``cowin train`` or a weights-only file.
 
     ``device``: ``"cpu"`` or ``"cuda"``; ``precision``: ``"auto"`` (bf16 where the device has it
     natively), ``"fp32"`` or ``"bf16"`` (autocast; the weights stay fp32).
 
-    ``compile`` names the parts to compile with ``torch.compile`` (`cowin.compiling.PARTS`).
+    ``compile`` names the parts to compile with ``torch.compile`` (`cowin.compiling.PARTS`, or
+    a string as ``--compile`` takes it, e.g. ``"backbone,pixel_decoder,decoder_layers"``).
     ``overrides`` change what does not touch the weights, e.g.
     ``["postprocess.score_threshold=0.3"]``. A file that is not a Co-Win checkpoint, or whose
     config or weights do not fit this version, raises `DataFormatError` with one line.
