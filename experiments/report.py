@@ -115,7 +115,8 @@ SPREAD_METRICS = (
 )
 
 
-def _spread_value(result: dict | None, key: str | None) -> float | None:
+def _val_value(result: dict | None, key: str | None) -> float | None:
+    """A metric of a ``val_NAME.json`` (``key`` None: the mean footprint IoU, >= 30 % visible)."""
     if result is None:
         return None
     if key is None:
@@ -133,7 +134,7 @@ def seed_table(folder: Path) -> list[str]:
     for first, second in SEED_PAIRS:
         runs = _load(folder, f"val_{first}"), _load(folder, f"val_{second}")
         for title, key, digits in SPREAD_METRICS:
-            a, b = (_spread_value(run, key) for run in runs)
+            a, b = (_val_value(run, key) for run in runs)
             gap = None if a is None or b is None else b - a
             lines.append(
                 f"| {LABELS[first]} | {title} | {_num(a, digits)} "
@@ -291,17 +292,15 @@ def waymo_table(folder: Path) -> list[str]:
     return lines
 
 
-def _metric(folder: Path, name: str, key: str) -> float | None:
-    result = _load(folder, f"val_{name}")
-    return None if result is None else result["metrics"][key]
+def _metric(folder: Path, name: str, key: str | None) -> float | None:
+    return _val_value(_load(folder, f"val_{name}"), key)
 
 
 def targets_table(folder: Path) -> list[str]:
     """Issue 10's targets, each checked against the JSON files."""
     ap50, ap70 = _metric(folder, "cowin", "mask_ap50"), _metric(folder, "cowin", "mask_ap70")
     base70 = _metric(folder, "baseline", "mask_ap70")
-    done = (_load(folder, "val_cowin") or {}).get("completion")
-    completion = None if done is None else done["mean_iou_visible_30"]
+    completion = _metric(folder, "cowin", None)
     margin = None if ap70 is None or base70 is None else ap70 - base70
 
     def verdict(value: float | None, goal: float) -> str:

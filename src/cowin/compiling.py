@@ -82,7 +82,7 @@ def compile_parts(model: nn.Module, parts: str | Sequence[str], device: torch.de
 
 
 def compiled_parts(model: nn.Module) -> tuple[str, ...]:
-    """The parts of ``model`` that `compile_parts` compiled (for logs and benchmark tables)."""
+    """The parts of ``model`` that `compile_parts` compiled (a check for tests and notebooks)."""
     return tuple(
         part
         for part in PARTS

@@ -22,7 +22,7 @@ from cowin.data.dataset import gt_record
 from cowin.eval.prediction_files import FrameRecord
 from cowin.geometry import BevGrid
 from cowin.inference.heights import boxes_with_heights
-from cowin.inference.postprocess import PostprocessConfig, postprocess_embeddings
+from cowin.inference.postprocess import PostprocessConfig, postprocess_sample
 
 if TYPE_CHECKING:  # the experiment config imports the whole model: only for the annotation
     from torch.utils.data import Dataset
@@ -80,13 +80,7 @@ def predict_split(
         with autocast(device, precision):
             preds = model(batch.points.to(device))
         for b, sample in enumerate(batch.samples):
-            detections = postprocess_embeddings(  # the kept queries' masks only
-                preds.class_logits[b],
-                preds.mask_embedding[b],
-                preds.pixel_embedding[b],
-                grid,
-                post,
-            )
+            detections = postprocess_sample(preds, b, grid, post)  # kept queries' masks only
             gt = gt_record(sample)
             record = detections.to_record(sample.frame_id, gt.class_names)
             points = sample.points.numpy()

@@ -27,7 +27,7 @@ from cowin.errors import CowinError
 from cowin.eval.prediction_files import FrameRecord
 from cowin.geometry import BevGrid
 from cowin.inference.heights import boxes_with_heights
-from cowin.inference.postprocess import Detections, postprocess, postprocess_embeddings
+from cowin.inference.postprocess import Detections, postprocess, postprocess_sample
 from cowin.structures import PointBatch, Predictions
 
 REPO = Path(__file__).resolve().parents[3]
@@ -139,13 +139,7 @@ class Predictor:
         self, outputs: Predictions, b: int, points: Float[np.ndarray, "N 4"]
     ) -> ScanDetections:
         """Scan ``b``'s detections, the masks formed for its kept queries only (§3.5)."""
-        found = postprocess_embeddings(
-            outputs.class_logits[b],
-            outputs.mask_embedding[b],
-            outputs.pixel_embedding[b],
-            self.grid,
-            self.cfg.postprocess,
-        )
+        found = postprocess_sample(outputs, b, self.grid, self.cfg.postprocess)
         return self._scan_detections(found, points)
 
     def _scan_detections(

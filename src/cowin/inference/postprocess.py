@@ -49,6 +49,7 @@ from torch import Tensor
 from cowin.decoder.heads import kept_mask_logits
 from cowin.eval.prediction_files import FrameRecord
 from cowin.geometry import BevGrid, bev_corners, convex_hull, mask_cell_corners, mask_min_area_rect
+from cowin.structures import Predictions
 
 Footprint = Literal["hull", "box"]
 Components = Literal["all", "largest"]
@@ -251,3 +252,13 @@ def postprocess_embeddings(
         kept = kept_queries(class_scores, knobs.score_threshold)
         mask_logits = kept_mask_logits(mask_embedding, pixel_embedding, kept)  # (D, Y, X)
         return _detections(grid, class_scores, labels, kept, mask_logits, knobs)
+
+
+def postprocess_sample(
+    outputs: Predictions, b: int, grid: BevGrid, config: PostprocessConfig | None = None
+) -> Detections:
+    """Sample ``b`` of a batch's network outputs through `postprocess_embeddings` (inference's
+    and validation's path: the kept queries' masks only)."""
+    return postprocess_embeddings(
+        outputs.class_logits[b], outputs.mask_embedding[b], outputs.pixel_embedding[b], grid, config
+    )
