@@ -107,3 +107,23 @@ def test_ggit_generator_shape_and_empty_sample(rng: np.random.Generator) -> None
     voxels = voxelize(batch, ROI, (1.0, 1.0, 1.0))
     tokens = gen(batch.points, batch.batch_index, voxels)
     assert tokens.shape == (2, 4, 8) and bool(torch.isfinite(tokens).all())
+
+
+def test_batched_descriptors_equal_each_sample_alone(rng: np.random.Generator) -> None:
+    # The per-sample sums and extremes are matrix products and masked reductions over the whole
+    # batch: a sample's statistics and ground plane must not depend on its neighbours.
+    clouds = [_scene(rng, (0.02, -0.01, -1.7)), np.zeros((0, 4), np.float32),
+              _scene(rng, (0.0, 0.03, -1.2))]  # fmt: skip
+    batch = PointBatch.from_list([torch.from_numpy(c) for c in clouds])
+    xyz, index = batch.points[:, :3], batch.batch_index
+    stats = global_statistics(batch.points, index, 3, ROI)
+    plane = fit_ground_plane(xyz, index, 3, ROI, cell=2.0, iterations=3, threshold=0.2)
+    for b, cloud in enumerate(clouds):
+        alone = PointBatch.from_list([torch.from_numpy(cloud)])
+        torch.testing.assert_close(
+            stats[b], global_statistics(alone.points, alone.batch_index, 1, ROI)[0]
+        )
+        expected = fit_ground_plane(alone.points[:, :3], alone.batch_index, 1, ROI, cell=2.0,
+                                    iterations=3, threshold=0.2)[0]  # fmt: skip
+        torch.testing.assert_close(plane[b], expected, atol=1e-6, rtol=1e-5)
+    assert torch.equal(stats[1], torch.zeros(21))

@@ -175,3 +175,24 @@ def test_cuda_matches_cpu():
     assert np.array_equal(on_gpu.masks, on_cpu.masks)
     assert on_gpu.scores == pytest.approx(on_cpu.scores, abs=1e-6)
     assert on_gpu.boxes == pytest.approx(on_cpu.boxes)
+
+
+def test_largest_components_match_labelling_the_whole_grid(rng):
+    # Labelling runs on each mask's bounding crop; on the whole grid it must pick the same piece.
+    from scipy import ndimage
+
+    from cowin.inference.postprocess import EIGHT_NEIGHBOURS, largest_components
+
+    probs = torch.from_numpy(rng.uniform(0, 1, (6, *GRID.shape)).astype(np.float32))
+    masks = probs > 0.93  # scattered cells: many pieces per mask, spanning most of the grid
+    masks[4] = False  # an empty mask stays empty
+    masks[5] = False
+    masks[5, 20:24, 30:33] = True  # a single piece away from the border
+    found = largest_components(masks, probs)
+    for d in range(len(masks)):
+        regions, count = ndimage.label(masks[d].numpy(), structure=EIGHT_NEIGHBOURS)
+        if count == 0:
+            assert not found[d].any()
+            continue
+        mass = ndimage.sum_labels(probs[d].numpy(), regions, index=np.arange(1, count + 1))
+        assert np.array_equal(found[d].numpy(), regions == 1 + int(np.argmax(mass)))

@@ -31,6 +31,32 @@ from cowin.geometry import Roi
 PEAK_POOL = 4  # density peaks are searched on column counts pooled over 4 x 4 voxel columns
 
 
+def per_sample_sum(
+    values: Float[Tensor, "N F"], batch_index: Int[Tensor, " N"], batch_size: int
+) -> Float[Tensor, "B F"]:
+    """Each sample's sum of ``values`` rows. A batch of one (inference's single scan) is a plain
+    reduction, several times faster on the CPU than ``index_add_``'s scatter of the rows."""
+    if batch_size == 1:
+        return values.sum(dim=0, keepdim=True)
+    return values.new_zeros(batch_size, values.shape[1]).index_add_(0, batch_index, values)
+
+
+def per_sample_extremes(
+    values: Float[Tensor, "N F"], batch_index: Int[Tensor, " N"], batch_size: int
+) -> tuple[Float[Tensor, "B F"], Float[Tensor, "B F"]]:
+    """Each sample's column-wise min and max of ``values`` (zeros for a sample with no row)."""
+    if batch_size == 1:  # as `per_sample_sum`; the appended row lets an empty scan reduce
+        wall = values.new_full((1, values.shape[1]), math.inf)
+        low = torch.cat([values, wall]).amin(dim=0, keepdim=True)
+        high = torch.cat([values, -wall]).amax(dim=0, keepdim=True)
+        empty = torch.isinf(low)
+        return low.masked_fill(empty, 0.0), high.masked_fill(empty, 0.0)
+    index = batch_index.unsqueeze(1).expand_as(values)
+    start = values.new_zeros(batch_size, values.shape[1])
+    low = start.scatter_reduce(0, index, values, "amin", include_self=False)
+    return low, start.scatter_reduce(0, index, values, "amax", include_self=False)
+
+
 def global_statistics(
     points: Float[Tensor, "N 4"], batch_index: Int[Tensor, " N"], batch_size: int, roi: Roi
 ) -> Float[Tensor, "B 21"]:
@@ -48,16 +74,10 @@ def global_statistics(
     )  # (N, 5): x, y, z, intensity, range
     count = torch.bincount(batch_index, minlength=batch_size).float()
     n = count.clamp_min(1.0).unsqueeze(1)
-    mean = quantities.new_zeros(batch_size, 5).index_add_(0, batch_index, quantities) / n
+    mean = per_sample_sum(quantities, batch_index, batch_size) / n
     deviation = (quantities - mean[batch_index]).square()
-    std = (quantities.new_zeros(batch_size, 5).index_add_(0, batch_index, deviation) / n).sqrt()
-    index = batch_index.unsqueeze(1).expand_as(quantities)
-    low_q = quantities.new_zeros(batch_size, 5).scatter_reduce(
-        0, index, quantities, "amin", include_self=False
-    )
-    high_q = quantities.new_zeros(batch_size, 5).scatter_reduce(
-        0, index, quantities, "amax", include_self=False
-    )
+    std = (per_sample_sum(deviation, batch_index, batch_size) / n).sqrt()
+    low_q, high_q = per_sample_extremes(quantities, batch_index, batch_size)
     return torch.cat([mean, std, low_q, high_q, torch.log1p(count).unsqueeze(1) / 10.0], dim=1)
 
 
@@ -120,10 +140,17 @@ def _solve_plane(
 ) -> tuple[Tensor, Tensor]:
     """Weighted least squares ``z = p x + q y + r`` per sample: (theta (B, 3), |residual| (M,))."""
     design = torch.cat([points[:, :2], torch.ones_like(points[:, :1])], dim=1)  # (M, 3): x, y, 1
-    outer = (design.unsqueeze(2) * design.unsqueeze(1)).flatten(1) * weight.unsqueeze(1)
-    normal = points.new_zeros(batch_size, 9).index_add_(0, batch_index, outer).view(-1, 3, 3)
-    rhs = design * (weight * points[:, 2]).unsqueeze(1)
-    rhs = points.new_zeros(batch_size, 3).index_add_(0, batch_index, rhs)
+    if batch_size == 1:  # one matrix product instead of (M, 9) outer products summed
+        weighted = design * weight.unsqueeze(1)  # (M, 3)
+        normal = (weighted.T @ design).unsqueeze(0)  # (1, 3, 3)
+        # (1, M) @ (M, 3), not weighted.T @ z: ONNX export computes a matrix-vector product of a
+        # transposed operand wrongly (torch 2.13, onnxruntime; tests/inference/test_onnx_export)
+        rhs = points[:, 2:3].T @ weighted  # (1, 3)
+    else:
+        outer = (design.unsqueeze(2) * design.unsqueeze(1)).flatten(1) * weight.unsqueeze(1)
+        normal = per_sample_sum(outer, batch_index, batch_size).view(-1, 3, 3)
+        rhs = design * (weight * points[:, 2]).unsqueeze(1)
+        rhs = per_sample_sum(rhs, batch_index, batch_size)
     ridge = 1e-6 * torch.eye(3, dtype=points.dtype, device=points.device)  # empty sample: theta 0
     theta = torch.linalg.solve(normal + ridge, rhs)
     return theta, (points[:, 2] - (design * theta[batch_index]).sum(1)).abs()
@@ -147,13 +174,13 @@ def fit_ground_plane(
         theta, residual = _solve_plane(candidates, weight, lowest_batch, batch_size)
         weight = (residual < threshold * 2.0 ** (iterations - k - 1)).double()
     inliers = (residual < threshold).double()
-    inliers = candidates.new_zeros(batch_size).index_add_(0, lowest_batch, inliers)
+    inliers = per_sample_sum(inliers.unsqueeze(1), lowest_batch, batch_size).squeeze(1)
     total = torch.bincount(lowest_batch, minlength=batch_size).double()
     points = xyz.double()
     design = torch.cat([points[:, :2], torch.ones_like(points[:, :1])], dim=1)
     near = ((points[:, 2] - (design * theta[batch_index]).sum(1)).abs() < threshold).double()
     refined, _ = _solve_plane(points, near, batch_index, batch_size)
-    enough = torch.zeros_like(total).index_add_(0, batch_index, near) >= 3
+    enough = per_sample_sum(near.unsqueeze(1), batch_index, batch_size).squeeze(1) >= 3
     theta = torch.where(enough.unsqueeze(1), refined, theta)
     plane = torch.cat([-theta[:, :2], torch.ones_like(theta[:, :1]), -theta[:, 2:]], dim=1)
     plane = plane / plane[:, :3].norm(dim=1, keepdim=True)  # p x + q y + r = z -> unit normal

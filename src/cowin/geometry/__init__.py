@@ -17,7 +17,9 @@ from cowin.geometry.raster import (
     rasterize_polygons,
 )
 from cowin.geometry.rect import (
+    cell_corners,
     convex_hull,
+    hull_min_area_rect,
     mask_cell_corners,
     mask_min_area_rect,
     min_area_rect,
@@ -32,7 +34,9 @@ __all__ = [
     "bev_intersection",
     "bev_iou",
     "box_corners_3d",
+    "cell_corners",
     "convex_hull",
+    "hull_min_area_rect",
     "instance_id_map",
     "iou_3d",
     "mask_cell_corners",

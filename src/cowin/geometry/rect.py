@@ -1,7 +1,7 @@
 """Polygons and the minimum-area oriented rectangle of a point set or a BEV mask."""
 
 import numpy as np
-from jaxtyping import Bool, Float
+from jaxtyping import Bool, Float, Int
 from scipy.spatial import ConvexHull, QhullError
 
 from cowin.geometry.grid import BevGrid
@@ -35,7 +35,11 @@ def min_area_rect(points: Float[np.ndarray, "N 2"]) -> Float[np.ndarray, " 5"]:
     ``length >= width`` and ``yaw`` (the direction of the longer side) lies in [-pi/2, pi/2): the
     rectangle alone cannot tell front from back; `cowin.inference` resolves the heading.
     """
-    hull = convex_hull(points)
+    return hull_min_area_rect(convex_hull(points))
+
+
+def hull_min_area_rect(hull: Float[np.ndarray, "V 2"]) -> Float[np.ndarray, " 5"]:
+    """`min_area_rect` of a convex polygon's vertices (`convex_hull`'s output), by calipers."""
     if len(hull) == 1:
         return np.array([hull[0, 0], hull[0, 1], 0.0, 0.0, 0.0])
     edges = np.roll(hull, -1, axis=0) - hull
@@ -59,7 +63,13 @@ def min_area_rect(points: Float[np.ndarray, "N 2"]) -> Float[np.ndarray, " 5"]:
 
 def mask_cell_corners(grid: BevGrid, mask: Bool[np.ndarray, "Y X"]) -> Float[np.ndarray, "N 2"]:
     """The metre coordinates of the four corners of every cell in ``mask``."""
-    rows, cols = np.nonzero(mask)
+    return cell_corners(grid, *np.nonzero(mask))
+
+
+def cell_corners(
+    grid: BevGrid, rows: Int[np.ndarray, " N"], cols: Int[np.ndarray, " N"]
+) -> Float[np.ndarray, "M 2"]:
+    """The metre coordinates of the four corners of the cells ``(rows, cols)``: (4N, 2)."""
     size = grid.cell_size
     x0 = grid.x_range[0] + cols * size
     y0 = grid.y_range[0] + rows * size

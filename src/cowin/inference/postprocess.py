@@ -48,7 +48,7 @@ from torch import Tensor
 
 from cowin.decoder.heads import kept_mask_logits
 from cowin.eval.prediction_files import FrameRecord
-from cowin.geometry import BevGrid, bev_corners, convex_hull, mask_cell_corners, mask_min_area_rect
+from cowin.geometry import BevGrid, bev_corners, cell_corners, convex_hull, hull_min_area_rect
 from cowin.structures import Predictions
 
 Footprint = Literal["hull", "box"]
@@ -99,7 +99,13 @@ def resolve_heading(
 ) -> float:
     """``box``'s heading (the rectangle's yaw in [-pi/2, pi/2)) turned towards the mask's mass."""
     rows, cols = np.nonzero(mask)
-    centroid = grid.centre_of(np.stack([rows, cols], axis=1)).mean(axis=0)
+    return heading_towards(grid.centre_of(np.stack([rows, cols], axis=1)).mean(axis=0), box, margin)
+
+
+def heading_towards(
+    centroid: Float[np.ndarray, " 2"], box: Float[np.ndarray, " 5"], margin: float
+) -> float:
+    """`resolve_heading` given the mask's centre of mass (metres)."""
     yaw = float(box[4])
     offset = (centroid[0] - box[0]) * math.cos(yaw) + (centroid[1] - box[1]) * math.sin(yaw)
     if offset < -margin * float(box[2]):
@@ -126,35 +132,45 @@ def mask_nms(
     return order[torch.tensor(kept, dtype=torch.long, device=order.device)]
 
 
+def bounding_slices(mask: Bool[np.ndarray, "Y X"]) -> tuple[slice, slice] | None:
+    """The rows and columns spanned by a mask's cells (``None`` when it is empty): labelling
+    and geometry run on this crop, a few cells of a vehicle instead of the whole grid."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return None
+    return slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
+
+
 def largest_components(
     masks: Bool[Tensor, "D Y X"], mask_probs: Float[Tensor, "D Y X"]
 ) -> Bool[Tensor, "D Y X"]:
     """Each mask reduced to its 8-connected component of largest probability mass."""
-    out = torch.zeros_like(masks)
+    out = np.zeros(masks.shape, dtype=bool)
     masks_np, probs_np = masks.cpu().numpy(), mask_probs.float().cpu().numpy()
     for d, (mask, probs) in enumerate(zip(masks_np, probs_np, strict=True)):
-        regions, count = ndimage.label(mask, structure=EIGHT_NEIGHBOURS)
-        if count == 0:
+        crop = bounding_slices(mask)
+        if crop is None:
             continue
-        mass = ndimage.sum_labels(probs, regions, index=np.arange(1, count + 1))
-        out[d] = torch.from_numpy(regions == 1 + int(np.argmax(mass)))
-    return out
+        regions, count = ndimage.label(mask[crop], structure=EIGHT_NEIGHBOURS)
+        mass = ndimage.sum_labels(probs[crop], regions, index=np.arange(1, count + 1))
+        out[d][crop] = regions == 1 + int(np.argmax(mass))
+    return torch.from_numpy(out).to(masks.device)
 
 
 def _geometry(
     grid: BevGrid, masks: np.ndarray, footprint: Footprint, margin: float
 ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Each mask's box and footprint; its cells are listed once and their hull computed once
+    (the hull is the footprint and the rectangle's input alike)."""
     boxes, polygons = np.zeros((len(masks), 5)), []
     for d, mask in enumerate(masks):
-        box = mask_min_area_rect(grid, mask)
-        box[4] = resolve_heading(grid, mask, box, margin)
+        rows, cols = np.nonzero(mask)
+        hull = convex_hull(cell_corners(grid, rows, cols))
+        box = hull_min_area_rect(hull)
+        centroid = grid.centre_of(np.stack([rows, cols], axis=1)).mean(axis=0)
+        box[4] = heading_towards(centroid, box, margin)
         boxes[d] = box
-        polygon = (
-            bev_corners(box[None])[0]
-            if footprint == "box"
-            else convex_hull(mask_cell_corners(grid, mask))
-        )
-        polygons.append(polygon)
+        polygons.append(bev_corners(box[None])[0] if footprint == "box" else hull)
     return boxes, polygons
 
 
@@ -184,10 +200,11 @@ def _detections(
     masks = mask_probs > knobs.mask_threshold
     if knobs.components == "largest":  # before the score and NMS (module docstring)
         masks = largest_components(masks, mask_probs)
-    cells = masks.flatten(1).sum(dim=1)
+    flat = masks.flatten(1).to(torch.float32)  # (D, Y*X): float sums are ~3x faster than bool
+    cells = flat.sum(dim=1)
     scores = class_scores[kept]
     if knobs.mask_score:
-        inside = (mask_probs * masks).flatten(1).sum(dim=1) / cells.clamp(min=1)
+        inside = (mask_probs.flatten(1) * flat).sum(dim=1) / cells.clamp(min=1)
         scores = scores * inside
     index = torch.nonzero(cells > 0).flatten()  # an empty mask has no footprint
     index = index[mask_nms(masks[index], scores[index], knobs.nms_iou)]

@@ -1,0 +1,139 @@
+"""Scan-to-detections latency of the real-time config against the main model (issue 11, item 4).
+
+What a user waits for: `cowin.load(...).predict(points)` on one real-sized scan (KITTI
+``000008.bin`` when the genuine samples are present, else bench_model's 120k-point ring pattern),
+batch 1, eval mode: the network (``forward``) and the post-processing (``decode``: kept queries'
+masks, components, NMS, boxes, footprints, heights) timed apart, and their sum. The rows take turns
+in one process (bench_backbone's `timed_interleaved`), so load from other processes hits all of them
+alike; the min is the figure, the median is printed next to it. fp32 always; bf16 autocast as well
+where the CPU has native bf16 (``--bf16 auto``, the default). The machine line comes first.
+
+A row is ``NAME=PATH``: a checkpoint (``.pt``: its weights and config, the realistic case, since an
+untrained model's detections are random and the decode cost follows their count) or a config
+(``.yaml``: seeded random weights).
+
+    python benchmarks/bench_realtime.py [--row main=checkpoints/cowin_synthetic.pt]
+        [--row realtime=runs/realtime/last.pt] [--threads 2] [--repeats 10] [--bf16 auto|on|off]
+        [--json FILE]
+
+Target (issue 11): <= 100 ms per scan (10 Hz) on these 2 cores in bf16; on a CPU without native
+bf16 the fp32 row is the one that counts.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+# benchmarks/ is sys.path[0] when this file runs as a script
+from bench_backbone import timed_interleaved
+from bench_model import load_scan
+
+REPO = Path(__file__).resolve().parents[1]
+DEFAULT_ROWS = (
+    f"main={REPO / 'checkpoints' / 'cowin_synthetic.pt'}",
+    f"realtime={REPO / 'configs' / 'kitti_realtime.yaml'}",
+)
+TARGET_S = 0.100
+
+
+def predictor(path: str, precision: str):
+    """A `cowin.Predictor` of a checkpoint, or of a config with seeded random weights."""
+    import cowin
+    from cowin.experiment import load_experiment
+    from cowin.inference.api import untrained
+
+    if path.endswith(".pt"):
+        return cowin.load(path, precision=precision)
+    torch.manual_seed(0)
+    return untrained(load_experiment(path), precision=precision)
+
+
+def row_calls(model, scan: np.ndarray) -> dict:
+    """The network alone, the post-processing alone (on the network's real output), both."""
+    outputs = model.forward([scan])
+    return {
+        "forward": lambda: model.forward([scan]),
+        "decode": lambda: model.decode_sample(outputs, 0, scan),
+        "predict": lambda: model.predict(scan),
+    }
+
+
+def measure(rows: dict[str, str], precision: str, repeats: int, scan: np.ndarray) -> dict:
+    models = {name: predictor(path, precision) for name, path in rows.items()}
+    calls = {
+        f"{name}/{part}": call
+        for name, model in models.items()
+        for part, call in row_calls(model, scan).items()
+    }
+    times = timed_interleaved(calls, repeats)
+    report = {}
+    for name, model in models.items():
+        report[name] = {
+            "source": rows[name],
+            "trained": model.trained,
+            "grid": list(model.grid.shape),
+            "params": sum(p.numel() for p in model.model.parameters()),
+            "detections": len(model.predict(scan)),
+            **{part: times[f"{name}/{part}"] for part in ("forward", "decode", "predict")},
+        }
+        report[name]["hz"] = 1.0 / report[name]["predict"]["min_s"]
+    return report
+
+
+def print_table(precision: str, report: dict) -> None:
+    print(f"{precision}: min (median) ms per scan")
+    print(f"{'row':<12}{'grid':>10}{'params':>11}{'dets':>6}{'forward':>16}{'decode':>16}"
+          f"{'predict':>16}{'Hz':>7}  target <= {TARGET_S * 1000:.0f} ms")  # fmt: skip
+    for name, row in report.items():
+        cells = "".join(
+            f"{row[p]['min_s'] * 1000:>8.1f} ({row[p]['median_s'] * 1000:5.1f})"
+            for p in ("forward", "decode", "predict")
+        )
+        grid = "x".join(str(n) for n in row["grid"])
+        ok = "met" if row["predict"]["min_s"] <= TARGET_S else "missed"
+        print(f"{name:<12}{grid:>10}{row['params']:>11,}{row['detections']:>6}{cells}"
+              f"{row['hz']:>7.1f}  {ok}{'' if row['trained'] else ' (untrained)'}")  # fmt: skip
+    names = list(report)
+    for name in names[1:]:
+        ratio = report[name]["predict"]["min_s"] / report[names[0]]["predict"]["min_s"]
+        print(f"{name} / {names[0]} (predict): {ratio:.2f}")
+
+
+def main() -> None:
+    from cowin.machine import cpu_bf16_flags, describe, describe_line
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--row", action="append", help="NAME=CHECKPOINT.pt or NAME=CONFIG.yaml")
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--bf16", choices=["auto", "on", "off"], default="auto")
+    parser.add_argument("--json", type=Path, help="write the figures here as well")
+    args = parser.parse_args()
+    rows = dict(item.split("=", 1) for item in args.row or DEFAULT_ROWS)
+    torch.set_num_threads(args.threads)
+    print(describe_line())
+    scan, source = load_scan()
+    print(f"scan: {source}, {scan.shape[0]} points; batch 1; {args.repeats} rounds")
+    use_bf16 = args.bf16 == "on" or (args.bf16 == "auto" and bool(cpu_bf16_flags()))
+    runs = {}
+    for precision in ["fp32", "bf16"] if use_bf16 else ["fp32"]:
+        start = time.perf_counter()
+        runs[precision] = measure(rows, precision, args.repeats, scan)
+        print_table(precision, runs[precision])
+        print(f"({time.perf_counter() - start:.0f} s)")
+    if not use_bf16:
+        print("bf16: skipped (no native bf16 on this CPU; --bf16 on forces it)")
+    if args.json:
+        settings = {"threads": args.threads, "repeats": args.repeats, "scan": source,
+                    "points": int(scan.shape[0]), "target_s": TARGET_S}  # fmt: skip
+        record = {"machine": describe(), "settings": settings, "runs": runs}
+        args.json.write_text(json.dumps(record, indent=2) + "\n")
+        print(f"wrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

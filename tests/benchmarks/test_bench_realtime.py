@@ -1,0 +1,29 @@
+"""benchmarks/bench_realtime.py: a tiny run times every row and writes the figures it prints."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+SCRIPT = REPO / "benchmarks" / "bench_realtime.py"
+
+
+def test_tiny_run_writes_every_row_and_part(tmp_path: Path) -> None:
+    out = tmp_path / "realtime.json"
+    rows = ["--row", f"tiny={REPO / 'configs' / 'tiny.yaml'}",
+            "--row", f"tiny_fp={REPO / 'configs' / 'tiny.yaml'}"]  # fmt: skip
+    command = [sys.executable, str(SCRIPT), *rows, "--threads", "1", "--repeats", "2",
+               "--bf16", "off", "--json", str(out)]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr
+    assert "CPU " in done.stdout and "native bf16" in done.stdout  # the machine line
+    assert "tiny_fp / tiny (predict)" in done.stdout
+    report = json.loads(out.read_text())
+    assert report["machine"]["cpu"] and report["settings"]["threads"] == 1
+    assert set(report["runs"]) == {"fp32"}
+    for row in report["runs"]["fp32"].values():
+        assert row["trained"] is False and row["params"] > 0 and row["detections"] >= 0
+        for part in ("forward", "decode", "predict"):
+            assert 0 < row[part]["min_s"] <= row[part]["median_s"]
+        assert row["hz"] == 1.0 / row["predict"]["min_s"]
