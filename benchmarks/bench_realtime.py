@@ -113,7 +113,12 @@ def main() -> None:
     parser.add_argument("--bf16", choices=["auto", "on", "off"], default="auto")
     parser.add_argument("--json", type=Path, help="write the figures here as well")
     args = parser.parse_args()
-    rows = dict(item.split("=", 1) for item in args.row or DEFAULT_ROWS)
+    rows = {}
+    for item in args.row or DEFAULT_ROWS:
+        name, _, path = item.partition("=")
+        if not path.endswith((".pt", ".yaml")) or not Path(path).is_file():
+            parser.error(f"--row {item}: expected NAME=CHECKPOINT.pt or NAME=CONFIG.yaml, a file")
+        rows[name] = path
     torch.set_num_threads(args.threads)
     print(describe_line())
     scan, source = load_scan()

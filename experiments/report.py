@@ -33,6 +33,7 @@ MODELS = (
         "Co-Win (full), sim-to-real augmentation",
         "configs/results/sim2real_cpu.yaml",
     ),
+    ("realtime", "Co-Win real-time (0.5 m cells, issue 11)", "configs/kitti_realtime.yaml"),
     # the same checkpoints as baseline / cowin, post-processed by the paper's §3.5 alone
     ("baseline_literal", "baseline, literal post-processing", "configs/results/baseline_cpu.yaml"),
     ("cowin_literal", "Co-Win (full), literal post-processing", "configs/kitti_cpu.yaml"),
@@ -262,18 +263,29 @@ def tune_table(folder: Path, name: str = "cowin") -> list[str]:
     return lines
 
 
-def waymo_table(folder: Path) -> list[str]:
-    """Vehicle mAP / mAPH (percent, IoU 0.7) on Waymo-layout val, overall and per RANGE band."""
-    result = _load(folder, "waymo_cowin")
+def waymo_table(folder: Path, name: str = "cowin", train: str = "waymo") -> list[str]:
+    """Vehicle mAP / mAPH (percent, IoU 0.7) on Waymo-layout val, overall and per RANGE band,
+    from ``waymo_NAME.json``, with the mask metrics and the run of ``train_TRAIN.json``."""
+    result = _load(folder, f"waymo_{name}")
     if result is None:
         return ["not run"]
-    run = _load(folder, "train_waymo")
+    run = _load(folder, f"train_{train}")
     trained = [] if run is None else [
         f"Trained {run['summary']['step']} steps, seed {run['summary']['seed']}, in "
         f"{run['summary']['seconds'] / 60:.0f} min on {_machine(run['summary']['machine'])} "
-        "(`docs/results/train_waymo.json`).",
+        f"(`docs/results/train_{train}.json`).",
         "",
     ]  # fmt: skip
+    if "checkpoint_report" in result:  # the mask metrics of the same frames
+        report = result["checkpoint_report"]
+        m = report["metrics"]
+        trained += [
+            f"Masks on the same {report['frames']} val frames (`cowin evaluate checkpoint`): mask "
+            f"AP50 {_num(m['mask_ap50'])}, AP70 {_num(m['mask_ap70'])}, mIoU {_num(m['miou'])}, "
+            f"{m['num_gt']:.0f} vehicles, {m['num_pred']:.0f} predictions "
+            f"(`docs/results/waymo_{name}.json`).",
+            "",
+        ]
     lines = [
         *trained,
         "| mode | range | LEVEL_1 mAP | LEVEL_1 mAPH | LEVEL_1 GT | LEVEL_2 mAP | LEVEL_2 mAPH "
@@ -396,6 +408,7 @@ def write_report(folder: Path, page: Path) -> None:
             val_table(folder, ("cowin", "cowin_literal", "baseline", "baseline_literal"))
         ),
         waymo="\n".join(waymo_table(folder)),
+        waymo_long="\n".join(waymo_table(folder, "long", "waymo_long")),
         curves_png="![learning curves](results/curves.png)" if curves else "(no run yet)",
         completion_png="![footprint IoU against visibility](results/completion.png)"
         if completion

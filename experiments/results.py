@@ -87,7 +87,7 @@ def line(*args: str) -> str:
 
 
 # ------------------------------------------------------------------------------------- train
-def train(name: str, run_dir: Path, config: str) -> None:
+def train(name: str, run_dir: Path, config: str, data: str = "synthetic") -> None:
     """The run's summary, its validation rows and its training loss every 50 steps."""
     rows = [json.loads(text) for text in (run_dir / "metrics.jsonl").read_text().splitlines()]
     summary = json.loads((run_dir / "summary.json").read_text())
@@ -99,7 +99,7 @@ def train(name: str, run_dir: Path, config: str) -> None:
             if run_dir.is_relative_to(REPO)
             else str(run_dir),
             "command": line(
-                "train", "--config", config, "--data", "synthetic", "--out", str(run_dir)
+                "train", "--config", config, "--data", data, "--out", str(run_dir)
             ),
             "config_file": config,
             "config": (run_dir / "config.yaml").read_text(),
@@ -317,6 +317,7 @@ def main() -> None:
         p.add_argument("name"), p.add_argument("run_dir", type=Path)
         if what == "train":
             p.add_argument("--config", required=True, help="the config the run was started with")
+            p.add_argument("--data", default="synthetic", help="the run's --data (a folder)")
     for what in ("val", "kitti", "real", "waymo", "tune"):
         p = sub.add_parser(what)
         p.add_argument("name"), p.add_argument("checkpoint", type=Path)
@@ -333,7 +334,7 @@ def main() -> None:
         if hasattr(args, key):
             setattr(args, key, getattr(args, key).resolve())
     if args.what == "train":
-        train(args.name, args.run_dir, args.config)
+        train(args.name, args.run_dir, args.config, args.data)
     elif args.what == "ship":
         ship(args.name, args.run_dir)
     elif args.what == "val":

@@ -66,6 +66,14 @@ def test_waymo_table_has_every_range_band(report, tmp_path: Path) -> None:
     assert "| bev | [0, 30) | 12.50 | 6.25 | 10 | 12.50 | 6.25 | 20 |" in lines
     assert len(lines) == 2 + 4
     assert report.waymo_table(tmp_path / "none") == ["not run"]
+    # a second run under its own names, with the mask metrics of the same frames
+    metrics = {"mask_ap50": 31.25, "mask_ap70": 4.0, "miou": 60.0, "num_gt": 900, "num_pred": 700}
+    checkpoint = {"frames": 80, "metrics": metrics}
+    long = {"by_range": {"bev": scores}, "checkpoint_report": checkpoint}
+    (tmp_path / "waymo_long.json").write_text(json.dumps(long))
+    lines = report.waymo_table(tmp_path, "long", "waymo_long")
+    assert lines[0].startswith("Masks on the same 80 val frames") and "mask AP50 31.2" in lines[0]
+    assert "| bev | all | 7.25 | 3.62 | 10 | 7.25 | 3.62 | 20 |" in lines
 
 
 def _real(ap50: float) -> dict:
