@@ -1,9 +1,10 @@
-"""GGIT's scan descriptors: per-sample sums as matrix products against the former scatters.
+"""GGIT's scan descriptors at batch 1: plain reductions against the former scatters (issue 11).
 
-`cowin.encoder.ggit` sums each sample's rows (moments, ground-plane normal equations) through the
-one-hot membership matrix, one BLAS product, and takes per-sample extremes by a masked reduction;
-the former code (kept below, verbatim, as the baseline) used ``index_add_`` / ``scatter_reduce`` of
-(N, 9) outer products, several times slower on a CPU. Both run in one process, taking turns
+For a batch of one scan (inference), `cowin.encoder.ggit` sums and takes extremes over all rows
+directly and forms the ground plane's normal equations as one matrix product; the former code
+(kept below, verbatim, as the baseline) scattered every row into its sample with ``index_add_`` /
+``scatter_reduce``, (N, 9) outer products included. Larger batches still scatter (batch 2 shows the
+two agree in time too). Both run in one process, taking turns
 (bench_backbone's `timed_interleaved`), on the in-ROI points of real-sized scans (KITTI
 ``000008.bin`` when the genuine samples are present, else bench_model's ring pattern), batch 1 and
 a batch of 2 copies; it prints the ratio and the largest difference of the outputs. The machine
@@ -124,12 +125,12 @@ def descriptor_calls(points: Tensor, index: Tensor, copies: int, roi: Roi, groun
     """The current and the former statistics and ground-plane fit of one packed batch."""
     xyz = points[:, :3]
     return {
-        "statistics, matrix products": lambda: global_statistics(points, index, copies, roi),
-        "statistics, scatters": lambda: scatter_global_statistics(points, index, copies, roi),
-        "ground plane, matrix products": lambda: fit_ground_plane(
+        "statistics, current": lambda: global_statistics(points, index, copies, roi),
+        "statistics, former": lambda: scatter_global_statistics(points, index, copies, roi),
+        "ground plane, current": lambda: fit_ground_plane(
             xyz, index, copies, roi, **ground
         ),
-        "ground plane, scatters": lambda: scatter_fit_ground_plane(
+        "ground plane, former": lambda: scatter_fit_ground_plane(
             xyz, index, copies, roi, **ground
         ),
     }
@@ -156,7 +157,7 @@ def main() -> None:
         for name, t in times.items():
             print(f"  {name:<32}{t['min_s'] * 1000:8.2f} ({t['median_s'] * 1000:.2f})")
         for part in ("statistics", "ground plane"):
-            new, old = f"{part}, matrix products", f"{part}, scatters"
+            new, old = f"{part}, current", f"{part}, former"
             ratio = times[old]["min_s"] / times[new]["min_s"]
             diff = (results[new] - results[old]).abs().max().item()
             print(f"  {part}: {ratio:.2f}x faster, outputs within {diff:.1e}")

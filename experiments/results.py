@@ -211,8 +211,9 @@ def real_scores(checkpoint: Path, root: Path, work: Path, tag: str, post: tuple[
 def waymo(name: str, checkpoint: Path, root: Path, work: Path, post: tuple[str, ...]) -> None:
     """Waymo-layout data (issue 13): the val split scored by `cowin evaluate checkpoint` (masks,
     mAP / mAPH) and, from `cowin predict` files, by `cowin evaluate waymo --by-range`."""
+    # every val frame, as `cowin predict` scores them (a checkpoint may carry data.val_frames)
     check = ("evaluate", "checkpoint", "--checkpoint", str(checkpoint), "--data", str(root),
-             *post, "--json")  # fmt: skip
+             "--set", "data.val_frames=0", *post, "--json")  # fmt: skip
     out = work / f"waymo-{name}"
     predict = ("predict", "--checkpoint", str(checkpoint), "--format", "waymo", "--root",
                str(root), "--split", "val", "--out", str(out), *post,

@@ -35,7 +35,8 @@ def per_sample_sum(
     values: Float[Tensor, "N F"], batch_index: Int[Tensor, " N"], batch_size: int
 ) -> Float[Tensor, "B F"]:
     """Each sample's sum of ``values`` rows. A batch of one (inference's single scan) is a plain
-    reduction, several times faster on the CPU than ``index_add_``'s scatter of the rows."""
+    reduction: with the plane's matrix product, GGIT's descriptors take half the time of
+    ``index_add_``'s scatter of the rows on a CPU (benchmarks/bench_ggit.py)."""
     if batch_size == 1:
         return values.sum(dim=0, keepdim=True)
     return values.new_zeros(batch_size, values.shape[1]).index_add_(0, batch_index, values)
