@@ -1,9 +1,10 @@
 # The real-time Co-Win (issue 11): configs/kitti_cpu.yaml at 0.5 m cells instead of 0.4 m
 # (x 0..70 m, y -40..40 m -> 140 x 160, 0.64x the cells), everything else the same, trained on
-# the same schedule. Chosen by measurement (single-thread CPU time of the forward at 122k points,
-# 2026-12-22): 0.5 m cells cost 0.77x kitti_cpu's forward; dropping one of the pixel decoder's
-# two layers, 16 of the 64 queries or half the height bins saved 1-3 % more each, not worth
-# their accuracy; 0.6 m cells gave 0.65x, too coarse for 1.8 m-wide cars (3 cells).
+# the same schedule. The BEV stages' cost follows the cell count; the encoder's follows the points.
+# In exploratory single-thread timings (not kept as a benchmark), a smaller pixel decoder, fewer
+# queries or coarser height bins each saved only a few per cent more, so only the cell size
+# changes. Measured by benchmarks/bench_realtime.py (2026-12-22, 2 cores, fp32): 87 ms a scan
+# against kitti_cpu's 108 ms; docs/results.md has its accuracy.
 #   cowin train --config configs/kitti_realtime.yaml --data synthetic --out runs/realtime
 #   python benchmarks/bench_realtime.py --row main=checkpoints/cowin_synthetic.pt \
 #       --row realtime=runs/realtime/last.pt

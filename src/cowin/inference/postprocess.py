@@ -133,8 +133,8 @@ def mask_nms(
 
 
 def bounding_slices(mask: Bool[np.ndarray, "Y X"]) -> tuple[slice, slice] | None:
-    """The rows and columns spanned by a mask's cells (``None`` when it is empty): labelling
-    and geometry run on this crop, a few cells of a vehicle instead of the whole grid."""
+    """The rows and columns spanned by a mask's cells (``None`` when it is empty): components
+    are labelled on this crop, a vehicle's few cells instead of the whole grid."""
     rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     if len(rows) == 0:
         return None
