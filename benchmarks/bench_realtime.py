@@ -10,11 +10,12 @@ where the CPU has native bf16 (``--bf16 auto``, the default). The machine line c
 
 A row is ``NAME=PATH``: a checkpoint (``.pt``: its weights and config, the realistic case, since an
 untrained model's detections are random and the decode cost follows their count) or a config
-(``.yaml``: seeded random weights).
+(``.yaml``: seeded random weights; compare those by their ``forward`` column). ``--set
+NAME:KEY=VALUE`` overrides one row's config, e.g. to time candidate real-time configs.
 
     python benchmarks/bench_realtime.py [--row main=checkpoints/cowin_synthetic.pt]
-        [--row realtime=runs/realtime/last.pt] [--threads 2] [--repeats 10] [--bf16 auto|on|off]
-        [--json FILE]
+        [--row realtime=runs/realtime/last.pt] [--set NAME:KEY=VALUE] [--threads 2]
+        [--repeats 10] [--bf16 auto|on|off] [--json FILE]
 
 Target (issue 11): <= 100 ms per scan (10 Hz) on these 2 cores in bf16; on a CPU without native
 bf16 the fp32 row is the one that counts.
@@ -40,16 +41,16 @@ DEFAULT_ROWS = (
 TARGET_S = 0.100
 
 
-def predictor(path: str, precision: str):
+def predictor(path: str, precision: str, overrides: list[str]):
     """A `cowin.Predictor` of a checkpoint, or of a config with seeded random weights."""
     import cowin
     from cowin.experiment import load_experiment
     from cowin.inference.api import untrained
 
     if path.endswith(".pt"):
-        return cowin.load(path, precision=precision)
+        return cowin.load(path, precision=precision, overrides=overrides)
     torch.manual_seed(0)
-    return untrained(load_experiment(path), precision=precision)
+    return untrained(load_experiment(path, overrides), precision=precision)
 
 
 def row_calls(model, scan: np.ndarray) -> dict:
@@ -62,8 +63,10 @@ def row_calls(model, scan: np.ndarray) -> dict:
     }
 
 
-def measure(rows: dict[str, str], precision: str, repeats: int, scan: np.ndarray) -> dict:
-    models = {name: predictor(path, precision) for name, path in rows.items()}
+def measure(
+    rows: dict[str, str], sets: dict[str, list[str]], precision: str, repeats: int, scan: np.ndarray
+) -> dict:
+    models = {name: predictor(path, precision, sets.get(name, [])) for name, path in rows.items()}
     calls = {
         f"{name}/{part}": call
         for name, model in models.items()
@@ -74,6 +77,7 @@ def measure(rows: dict[str, str], precision: str, repeats: int, scan: np.ndarray
     for name, model in models.items():
         report[name] = {
             "source": rows[name],
+            "overrides": sets.get(name, []),
             "trained": model.trained,
             "grid": list(model.grid.shape),
             "params": sum(p.numel() for p in model.model.parameters()),
@@ -108,6 +112,10 @@ def main() -> None:
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--row", action="append", help="NAME=CHECKPOINT.pt or NAME=CONFIG.yaml")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="NAME:KEY=VALUE",
+        help="an override for one row, e.g. lean:model.decoder.pixel_layers=1",
+    )  # fmt: skip
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--bf16", choices=["auto", "on", "off"], default="auto")
@@ -119,6 +127,12 @@ def main() -> None:
         if not path.endswith((".pt", ".yaml")) or not Path(path).is_file():
             parser.error(f"--row {item}: expected NAME=CHECKPOINT.pt or NAME=CONFIG.yaml, a file")
         rows[name] = path
+    sets: dict[str, list[str]] = {}
+    for item in args.set:
+        name, _, override = item.partition(":")
+        if name not in rows or "=" not in override:
+            parser.error(f"--set {item}: expected NAME:KEY=VALUE for a --row NAME")
+        sets.setdefault(name, []).append(override)
     torch.set_num_threads(args.threads)
     print(describe_line())
     scan, source = load_scan()
@@ -127,7 +141,7 @@ def main() -> None:
     runs = {}
     for precision in ["fp32", "bf16"] if use_bf16 else ["fp32"]:
         start = time.perf_counter()
-        runs[precision] = measure(rows, precision, args.repeats, scan)
+        runs[precision] = measure(rows, sets, precision, args.repeats, scan)
         print_table(precision, runs[precision])
         print(f"({time.perf_counter() - start:.0f} s)")
     if not use_bf16:

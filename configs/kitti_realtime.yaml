@@ -1,10 +1,12 @@
 # The real-time Co-Win (issue 11): configs/kitti_cpu.yaml at 0.5 m cells instead of 0.4 m
 # (x 0..70 m, y -40..40 m -> 140 x 160, 0.64x the cells), everything else the same, trained on
 # the same schedule. The BEV stages' cost follows the cell count; the encoder's follows the points.
-# In exploratory single-thread timings (not kept as a benchmark), a smaller pixel decoder, fewer
-# queries or coarser height bins each saved only a few per cent more, so only the cell size
-# changes. Measured by benchmarks/bench_realtime.py (2026-12-22, 2 cores, fp32): 87 ms a scan
-# against kitti_cpu's 108 ms; docs/results.md has its accuracy.
+# Candidates, untrained, forward on 2 cores, fp32, against kitti_cpu's 80.8 ms in the same run
+# (docs/benchmarks/realtime_candidates_2026-12-22_amd-epyc.json, the command in README
+# "Benchmarks"): 0.5 m cells 0.80x; with one pixel-decoder layer 0.75x, with 48 queries 0.73x,
+# with 1 m height bins 0.76x; 0.6 m cells 0.70x (a 1.8 m-wide car is 3 cells). The cell size
+# alone brought the trained model under 100 ms a scan (87 ms against kitti_cpu's 108 ms,
+# docs/benchmarks/realtime_2026-12-22_amd-epyc.json), so nothing else was cut.
 #   cowin train --config configs/kitti_realtime.yaml --data synthetic --out runs/realtime
 #   python benchmarks/bench_realtime.py --row main=checkpoints/cowin_synthetic.pt \
 #       --row realtime=runs/realtime/last.pt

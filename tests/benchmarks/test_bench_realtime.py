@@ -9,10 +9,18 @@ REPO = Path(__file__).resolve().parents[2]
 SCRIPT = REPO / "benchmarks" / "bench_realtime.py"
 
 
+def test_a_set_for_an_unknown_row_is_one_line() -> None:
+    command = [sys.executable, str(SCRIPT), "--row", f"a={REPO / 'configs' / 'tiny.yaml'}",
+               "--set", "b:model.decoder.layers=3"]  # fmt: skip
+    done = subprocess.run(command, capture_output=True, text=True, check=False)
+    assert done.returncode == 2 and "expected NAME:KEY=VALUE for a --row NAME" in done.stderr
+
+
 def test_tiny_run_writes_every_row_and_part(tmp_path: Path) -> None:
     out = tmp_path / "realtime.json"
     rows = ["--row", f"tiny={REPO / 'configs' / 'tiny.yaml'}",
-            "--row", f"tiny_fp={REPO / 'configs' / 'tiny.yaml'}"]  # fmt: skip
+            "--row", f"tiny_fp={REPO / 'configs' / 'tiny.yaml'}",
+            "--set", "tiny_fp:model.decoder.num_queries=3"]  # fmt: skip
     command = [sys.executable, str(SCRIPT), *rows, "--threads", "1", "--repeats", "2",
                "--bf16", "off", "--json", str(out)]  # fmt: skip
     done = subprocess.run(command, capture_output=True, text=True, check=False)
@@ -22,7 +30,12 @@ def test_tiny_run_writes_every_row_and_part(tmp_path: Path) -> None:
     report = json.loads(out.read_text())
     assert report["machine"]["cpu"] and report["settings"]["threads"] == 1
     assert set(report["runs"]) == {"fp32"}
-    for row in report["runs"]["fp32"].values():
+    rows = report["runs"]["fp32"]
+    assert rows["tiny"]["overrides"] == [] and rows["tiny_fp"]["overrides"] == [
+        "model.decoder.num_queries=3"
+    ]
+    assert rows["tiny_fp"]["params"] != rows["tiny"]["params"]  # the override reached the model
+    for row in rows.values():
         assert row["trained"] is False and row["params"] > 0 and row["detections"] >= 0
         for part in ("forward", "decode", "predict"):
             assert 0 < row[part]["min_s"] <= row[part]["median_s"]
