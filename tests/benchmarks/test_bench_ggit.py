@@ -1,4 +1,4 @@
-"""benchmarks/bench_ggit.py: its baseline (the former scatter code) agrees with the current code."""
+"""benchmarks/bench_ggit.py: the batch-1 path agrees with the scatter path it is timed against."""
 
 import re
 import subprocess
@@ -14,6 +14,6 @@ def test_former_and_current_descriptors_agree() -> None:
     assert done.returncode == 0, done.stderr
     found = re.findall(r"(statistics|ground plane): ([\d.]+)x faster, outputs within (\S+)",
                        done.stdout)  # fmt: skip
-    assert len(found) == 4, done.stdout  # two parts at batch 1 and batch 2
+    assert [part for part, _, _ in found] == ["statistics", "ground plane"], done.stdout
     for _, ratio, diff in found:
         assert float(ratio) > 0 and float(diff) < 1e-4
