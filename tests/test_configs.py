@@ -115,6 +115,8 @@ def test_the_synthetic_config_runs_a_forward():
 AUGMENT_ROWS = {"sim2real_cpu"}  # the same model, trained with more augmentation
 # a second-seed row and the row it repeats
 SEED_ROWS = {"cowin_seed1_cpu": "../kitti_cpu", "baseline_seed1_cpu": "baseline_cpu"}
+# a longer-schedule row: the main model with more steps (and its cadence) and nothing else
+SCHEDULE_ROWS = {"cowin_long_cpu"}
 
 
 def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
@@ -126,8 +128,8 @@ def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
     assert {p.stem for p in rows} >= {"baseline_cpu", "afn_cpu", "spcn_cpu", "ggit_cpu"}
     assert {p.stem for p in rows} >= AUGMENT_ROWS
     for path in rows:
-        if path.stem in SEED_ROWS:
-            continue  # test_second_seed_rows_change_the_training_seed_only
+        if path.stem in SEED_ROWS.keys() | SCHEDULE_ROWS:
+            continue  # the seed and schedule rows have tests of their own below
         row = load_experiment(path)
         changed = "augment" if path.stem in AUGMENT_ROWS else "model"
         assert getattr(row, changed) != getattr(main, changed), path
@@ -147,6 +149,21 @@ def test_second_seed_rows_change_the_training_seed_only():
         assert replace(row.train, seed=base.train.seed) == base.train, stem
         for section in ("model", "data", "targets", "augment", "loss", "postprocess"):
             assert getattr(row, section) == getattr(base, section), (stem, section)
+
+
+def test_schedule_rows_change_the_schedule_length_only():
+    """Issue 10: a longer-schedule row is the main model trained for more steps (with its
+    validation and checkpoint cadence and thread count); the same lr, warmup, decay and seed, so
+    its gain over the main model is the schedule's."""
+    main = load_experiment(CONFIGS / "kitti_cpu.yaml")
+    cadence = ("steps", "threads", "val_every", "checkpoint_every")
+    for stem in SCHEDULE_ROWS:
+        row = load_experiment(CONFIGS / "results" / f"{stem}.yaml")
+        assert row.train.steps > main.train.steps, stem
+        same = {name: getattr(main.train, name) for name in cadence}
+        assert replace(row.train, **same) == main.train, stem
+        for section in ("model", "data", "targets", "augment", "loss", "postprocess"):
+            assert getattr(row, section) == getattr(main, section), (stem, section)
 
 
 def test_cpu_budget_grid_covers_kittis_labelled_view():
