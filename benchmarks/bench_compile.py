@@ -114,29 +114,30 @@ def print_rows(label: str, rows: dict[str, dict]) -> None:
 
 
 def main() -> None:
+    from cowin.machine import BF16_CHOICES, benchmark_precisions, describe, describe_line
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=str(REPO / "configs" / "kitti.yaml"))
     parser.add_argument("--parts", default="all", help="as cowin predict --compile")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--bf16", choices=["auto", "on", "off"], default="auto")
+    parser.add_argument("--bf16", choices=BF16_CHOICES, default="auto")
     parser.add_argument("--json", type=Path, help="also write the table as JSON here")
     args = parser.parse_args()
 
     from cowin.compiling import parse_parts
-    from cowin.machine import cpu_bf16_flags, describe, describe_line
 
     print(describe_line())
     torch.set_num_threads(args.threads)
     parts = parse_parts(args.parts)
     if not parts:
         raise SystemExit("--parts none: nothing to compile")
-    with_bf16 = args.bf16 == "on" or (args.bf16 == "auto" and bool(cpu_bf16_flags()))
-    if args.bf16 == "auto" and not with_bf16:
-        print("bf16 skipped: this CPU has no native bf16 (AMX or AVX512_BF16)")
+    precisions, skipped = benchmark_precisions(args.bf16)
+    if skipped:
+        print(skipped)
     print(f"config {args.config}, compiled parts: {', '.join(parts)}, {args.threads} threads")
     report = {"machine": describe(), "config": args.config, "parts": list(parts), "runs": {}}
-    for bf16 in [False, True] if with_bf16 else [False]:
+    for bf16 in (precision == "bf16" for precision in precisions):
         label = "bf16 autocast" if bf16 else "fp32"
         torch._dynamo.reset()  # each precision compiles its own graphs
         rows = measure(args.config, parts, args.repeats, bf16)

@@ -108,7 +108,7 @@ def print_table(precision: str, report: dict) -> None:
 
 
 def main() -> None:
-    from cowin.machine import cpu_bf16_flags, describe, describe_line
+    from cowin.machine import BF16_CHOICES, benchmark_precisions, describe, describe_line
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--row", action="append", help="NAME=CHECKPOINT.pt or NAME=CONFIG.yaml")
@@ -118,7 +118,7 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=10)
-    parser.add_argument("--bf16", choices=["auto", "on", "off"], default="auto")
+    parser.add_argument("--bf16", choices=BF16_CHOICES, default="auto")
     parser.add_argument("--json", type=Path, help="write the figures here as well")
     args = parser.parse_args()
     rows = {}
@@ -137,15 +137,15 @@ def main() -> None:
     print(describe_line())
     scan, source = load_scan()
     print(f"scan: {source}, {scan.shape[0]} points; batch 1; {args.repeats} rounds")
-    use_bf16 = args.bf16 == "on" or (args.bf16 == "auto" and bool(cpu_bf16_flags()))
+    precisions, skipped = benchmark_precisions(args.bf16)
     runs = {}
-    for precision in ["fp32", "bf16"] if use_bf16 else ["fp32"]:
+    for precision in precisions:
         start = time.perf_counter()
         runs[precision] = measure(rows, sets, precision, args.repeats, scan)
         print_table(precision, runs[precision])
         print(f"({time.perf_counter() - start:.0f} s)")
-    if not use_bf16:
-        print("bf16: skipped (no native bf16 on this CPU; --bf16 on forces it)")
+    if skipped:
+        print(skipped)
     if args.json:
         settings = {"threads": args.threads, "repeats": args.repeats, "scan": source,
                     "points": int(scan.shape[0]), "target_s": TARGET_S}  # fmt: skip

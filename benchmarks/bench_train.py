@@ -1,7 +1,7 @@
 """Seconds per training step and peak memory (issue 8), with the forward time in the same run.
 
 For each config (``configs/kitti.yaml``, ``configs/synthetic.yaml``), batch size (1, 2) and
-precision (fp32; bf16 autocast only where the CPU has native bf16, or with ``--force-bf16``), one
+precision (fp32; bf16 autocast only where the CPU has native bf16, or with ``--bf16 on``), one
 child process builds the model, the set criterion and AdamW, takes real samples of the streamed
 synthetic world (held-out scenes, 120k-point scans, targets on the config's grid) and times, in
 ``--repeats`` rounds after a warm-up, (a) the forward pass in training mode without autograd and
@@ -10,6 +10,7 @@ AdamW. The best round counts (the machine is shared; other load only adds time).
 the child's ``ru_maxrss`` (Python and torch included). Threads: ``--threads`` (default 2).
 
     python benchmarks/bench_train.py [--configs kitti synthetic] [--batches 1 2] [--repeats 3]
+        [--bf16 auto|on|off] [--json FILE]
 
 Targets on the 2-core CPU (issue 8): a step at most 3x the forward time of the same batch; peak
 RSS at most 6 GB at the kitti config, batch 2.
@@ -113,21 +114,22 @@ def run_child(config: str, batch: int, bf16: bool, repeats: int, threads: int) -
 
 
 def main() -> None:
+    from cowin.machine import BF16_CHOICES, benchmark_precisions, describe_line
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--configs", nargs="+", default=["kitti", "synthetic"])
     parser.add_argument("--batches", nargs="+", type=int, default=[1, 2])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--force-bf16", action="store_true", help="bf16 even without native bf16")
+    parser.add_argument("--bf16", choices=BF16_CHOICES, default="auto")
     parser.add_argument("--json", type=Path, help="also write the rows to this file")
     args = parser.parse_args()
 
-    from cowin.machine import cpu_bf16_flags, describe_line
-
     print(describe_line())
-    precisions = [False] + ([True] if cpu_bf16_flags() or args.force_bf16 else [])
-    if len(precisions) == 1:
-        print("bf16 skipped: this CPU has no native bf16 (AMX / AVX512_BF16); --force-bf16 runs it")
+    chosen, skipped = benchmark_precisions(args.bf16)
+    precisions = [precision == "bf16" for precision in chosen]
+    if skipped:
+        print(skipped)
     rows = []
     header = f"{'config':<10}{'batch':>6}{'prec':>6}{'fwd s':>9}{'step s':>9}{'step/fwd':>10}"
     print(header + f"{'steps/h':>9}{'peak MB':>9}")

@@ -28,12 +28,12 @@ that other load hits them alike; ratios use the best round (the min), as `bench_
   in fp32; elementwise ops, norms and grid sampling are not counted) / its best time / peak.
 
 On a CPU without native bf16 (no AMX / AVX512_BF16, e.g. AMD EPYC with AVX2) bf16 matmuls are
-~150x slower than fp32: bf16 is skipped there unless ``--bf16 force``. Needs the ``bench`` extra
+~150x slower than fp32: bf16 is skipped there unless ``--bf16 on``. Needs the ``bench`` extra
 (transformers; only ``--only baseline`` / ``peak`` run without it); no download, no hub access
 (``HF_HUB_OFFLINE=1``).
 
     python benchmarks/compare_peers.py [--repeats 5] [--threads 2] [--json PATH] [--small]
-        [--only models|baseline|mask2former|pixel_decoder|backbone|peak ...] [--bf16 auto|force|off]
+        [--only models|baseline|mask2former|pixel_decoder|backbone|peak ...] [--bf16 auto|on|off]
 """
 
 import argparse
@@ -52,6 +52,8 @@ import torch
 from bench_backbone import autocast, timed_interleaved
 from bench_model import REPO, build, load_scan, ring_scan
 from torch.utils.flop_counter import FlopCounterMode
+
+from cowin.machine import BF16_CHOICES
 
 if TYPE_CHECKING:
     from cowin.structures import PointBatch
@@ -331,21 +333,6 @@ def backbones(scan: Scan, own_window: int) -> Comparison:
     return comparison
 
 
-def choose_precisions(mode: str) -> tuple[list[str], list[str]]:
-    """fp32, plus bf16 where the CPU has it natively (or when forced); and what was skipped."""
-    from cowin.machine import cpu_bf16_flags, cpu_model
-
-    if mode == "off":
-        return ["fp32"], ["bf16 not run (--bf16 off)"]
-    if mode == "force" or cpu_bf16_flags():
-        return ["fp32", "bf16"], []
-    skipped = (
-        f"bf16 skipped: {cpu_model()} has no native bf16 (AMX / AVX512_BF16), where bf16 "
-        "matmuls are ~150x slower than fp32; --bf16 force runs it"
-    )
-    return ["fp32"], [skipped]
-
-
 def matmul_peaks(precisions: list[str], n: int, repeats: int) -> dict[str, float]:
     """GFLOP/s of the best ``n x n @ n x n`` product per precision, on this run's threads."""
     peaks = {}
@@ -459,7 +446,7 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--small", action="store_true", help="tiny sizes, for a smoke test")
     parser.add_argument(
         "--bf16",
-        choices=["auto", "force", "off"],
+        choices=BF16_CHOICES,
         default="auto",
         help="auto: bf16 autocast only where the CPU has native bf16",
     )
@@ -472,11 +459,12 @@ def main() -> None:
     names = selected_comparisons(args.only)
     if names - {"baseline"}:
         require_transformers()
-    from cowin.machine import describe, describe_line
+    from cowin.machine import benchmark_precisions, describe, describe_line
 
     torch.set_num_threads(args.threads)
     sizes = SMALL if args.small else FULL
-    precisions, notes = choose_precisions(args.bf16)
+    precisions, skipped = benchmark_precisions(args.bf16)
+    notes = [skipped] if skipped else []
     print(describe_line())
     for note in notes:
         print(f"note: {note}")

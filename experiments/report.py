@@ -28,6 +28,7 @@ MODELS = (
     ),
     ("baseline_seed1", "baseline, seed 1", "configs/results/baseline_seed1_cpu.yaml"),
     ("cowin_seed1", "Co-Win (full), seed 1", "configs/results/cowin_seed1_cpu.yaml"),
+    ("long", "Co-Win (full), 3x schedule (5,400 steps)", "configs/results/cowin_long_cpu.yaml"),
     (
         "sim2real",
         "Co-Win (full), sim-to-real augmentation",
@@ -308,24 +309,61 @@ def _metric(folder: Path, name: str, key: str | None) -> float | None:
     return _val_value(_load(folder, f"val_{name}"), key)
 
 
-def targets_table(folder: Path) -> list[str]:
-    """Issue 10's targets, each checked against the JSON files."""
+def targets_table(folder: Path, longer: str = "long") -> list[str]:
+    """Issue 10's targets, each checked against the JSON files: for the main model and for the
+    same model on the longer schedule (``val_LONGER.json``), whose AP70 margin would need a
+    baseline on that schedule too."""
     ap50, ap70 = _metric(folder, "cowin", "mask_ap50"), _metric(folder, "cowin", "mask_ap70")
     base70 = _metric(folder, "baseline", "mask_ap70")
     completion = _metric(folder, "cowin", None)
     margin = None if ap70 is None or base70 is None else ap70 - base70
+    long_ap50, long_done = _metric(folder, longer, "mask_ap50"), _metric(folder, longer, None)
 
     def verdict(value: float | None, goal: float) -> str:
         return "not measured" if value is None else ("met" if value >= goal else "missed")
 
     return [
-        "| target | measured | verdict |",
-        "|---|---|---|",
-        f"| Co-Win mask AP50 >= 85 | {_num(ap50)} | {verdict(ap50, 85.0)} |",
-        f"| Co-Win mask AP70 >= baseline + 5 | {_num(margin)} | {verdict(margin, 5.0)} |",
+        "| target | Co-Win, 1,800 steps | verdict | Co-Win, 5,400 steps | verdict |",
+        "|---|---|---|---|---|",
+        f"| Co-Win mask AP50 >= 85 | {_num(ap50)} | {verdict(ap50, 85.0)} "
+        f"| {_num(long_ap50)} | {verdict(long_ap50, 85.0)} |",
+        f"| Co-Win mask AP70 >= baseline + 5 | {_num(margin)} | {verdict(margin, 5.0)} "
+        "| n/a | not measured (no baseline at 5,400 steps) |",
         f"| mean footprint IoU >= 0.8 for vehicles >= 30 % visible | {_num(completion, 3)} "
-        f"| {verdict(completion, 0.8)} |",
+        f"| {verdict(completion, 0.8)} | {_num(long_done, 3)} | {verdict(long_done, 0.8)} |",
     ]
+
+
+SCHEDULES = ("cowin", "long")  # one model, seed and lr schedule shape; 1,800 and 5,400 steps
+
+
+def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[str]:
+    """The same model on two schedule lengths: the final scores on synthetic val (200 scans), as
+    KITTI result files, and on the genuine SemanticKITTI scans, with each run's periodic val."""
+    lines = [
+        "| row | steps | wall time | mask AP50 | mask AP70 | mask AP | footprint IoU >= 30 % "
+        "| KITTI BEV moderate 0.7 / 0.5 | genuine SemanticKITTI mask AP50 "
+        "| periodic val AP50 (50 scenes, literal post-processing) by step |",
+        "|---" * 10 + "|",
+    ]
+    for name in models:
+        run, result = _load(folder, f"train_{name}"), _load(folder, f"val_{name}")
+        if run is None or result is None:
+            lines.append(f"| {LABELS[name]} | not run |" + " |" * 8)
+            continue
+        m, done = result["metrics"], _val_value(result, None)
+        kitti, real = _load(folder, f"kitti_{name}"), _load(folder, f"real_{name}")
+        bev = "n/a" if kitti is None else " / ".join(
+            _num(kitti[f"overlap_{o}"]["bev"]["R40"][1], 2) for o in ("0.7", "0.5")
+        )  # fmt: skip
+        sk = "n/a" if real is None else _num(real["semantickitti_masks"]["overall"]["AP50"])
+        curve = ", ".join(f"{r['step']}: {_num(r['mask_ap50'])}" for r in run["validation"])
+        lines.append(
+            f"| {LABELS[name]} | {run['summary']['step']} | {run['summary']['seconds'] / 60:.0f} min "
+            f"| {_num(m['mask_ap50'])} | {_num(m['mask_ap70'])} | {_num(m['mask_ap'])} "
+            f"| {_num(done, 3)} | {bev} | {sk} | {curve} |"
+        )
+    return lines
 
 
 def plot_curves(folder: Path, out: Path) -> bool:
@@ -398,6 +436,7 @@ def write_report(folder: Path, page: Path) -> None:
         training="\n".join(training_table(folder)),
         val="\n".join(val_table(folder)),
         seeds="\n".join(seed_table(folder)),
+        schedule="\n".join(schedule_table(folder)),
         kitti_synthetic="\n".join(kitti_table(folder, "kitti", pair)),
         completion="\n".join(completion_table(folder, pair)),
         real_kitti="\n".join(kitti_table(folder, "real", real)),

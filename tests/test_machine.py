@@ -36,3 +36,23 @@ def test_explicit_bf16_with_native_support_is_silent(monkeypatch, fresh_warning)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         assert machine.resolve_precision("bf16", CPU) == "bf16"
+
+
+@pytest.mark.parametrize(
+    ("choice", "flags", "expected", "says_why"),
+    [
+        ("auto", (), ["fp32"], True),
+        ("auto", ("amx_bf16",), ["fp32", "bf16"], False),
+        ("on", (), ["fp32", "bf16"], False),
+        ("off", ("amx_bf16",), ["fp32"], True),
+    ],
+)
+def test_benchmark_precisions_follow_the_bf16_flag(monkeypatch, choice, flags, expected, says_why):
+    """Every benchmark's ``--bf16 auto|on|off``: auto times bf16 only where the CPU has it, and a
+    skip is said aloud (issue 11: figures name their precision)."""
+    monkeypatch.setattr(machine, "cpu_bf16_flags", lambda: flags)
+    precisions, skipped = machine.benchmark_precisions(choice)
+    assert precisions == expected
+    assert (skipped is not None) == says_why
+    with pytest.raises(ValueError, match="--bf16"):
+        machine.benchmark_precisions("force")

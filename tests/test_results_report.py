@@ -50,8 +50,24 @@ def test_tables_come_from_the_files(report, tmp_path: Path) -> None:
 def test_missed_targets_say_so(report, tmp_path: Path) -> None:
     (tmp_path / "val_cowin.json").write_text(json.dumps(_val(4.9, 0.2, 0.378)))
     lines = report.targets_table(tmp_path)
-    assert "| Co-Win mask AP50 >= 85 | 4.9 | missed |" in lines
+    assert any(line.startswith("| Co-Win mask AP50 >= 85 | 4.9 | missed |") for line in lines)
     assert any("baseline + 5 | n/a | not measured" in line for line in lines)
+
+
+def test_longer_schedule_is_checked_against_the_targets_too(report, tmp_path: Path) -> None:
+    (tmp_path / "val_cowin.json").write_text(json.dumps(_val(30.0, 6.0, 0.45)))
+    (tmp_path / "val_long.json").write_text(json.dumps(_val(86.0, 20.0, 0.625)))
+    lines = report.targets_table(tmp_path)
+    assert "| Co-Win mask AP50 >= 85 | 30.0 | missed | 86.0 | met |" in lines
+    assert any("| 0.450 | missed | 0.625 | missed |" in line for line in lines)
+    assert any("not measured (no baseline at 5,400 steps)" in line for line in lines)
+    run = {"summary": {"step": 5400, "seconds": 600.0},
+           "validation": [{"step": 1800, "mask_ap50": 3.25}, {"step": 5400, "mask_ap50": 9.5}]}
+    (tmp_path / "train_long.json").write_text(json.dumps(run))
+    rows = report.schedule_table(tmp_path)
+    assert any(row.startswith("| Co-Win (full) | not run |") for row in rows)  # no train_cowin
+    long_row = next(row for row in rows if "5,400 steps)" in row)
+    assert "| 5400 | 10 min | 86.0 | 20.0 | 1.0 | 0.625 | n/a | n/a | 1800: 3.2, 5400: 9.5 |" in long_row
 
 
 def test_waymo_table_has_every_range_band(report, tmp_path: Path) -> None:

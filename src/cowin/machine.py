@@ -71,6 +71,25 @@ def native_bf16(device: "torch.device") -> bool:
     return bool(cpu_bf16_flags())
 
 
+BF16_CHOICES = ("auto", "on", "off")  # a benchmark's --bf16
+
+
+def benchmark_precisions(choice: str) -> tuple[list[str], str | None]:
+    """A benchmark's ``--bf16 auto|on|off``: the precisions to time (fp32 always; bf16 when ``on``,
+    or with ``auto`` where the CPU has it natively) and, when bf16 is left out, the line that says
+    why (None when it runs)."""
+    if choice not in BF16_CHOICES:
+        raise ValueError(f"--bf16 must be one of {', '.join(BF16_CHOICES)}, got {choice!r}")
+    if choice == "on" or (choice == "auto" and cpu_bf16_flags()):
+        return ["fp32", "bf16"], None
+    if choice == "off":
+        return ["fp32"], "bf16 not run (--bf16 off)"
+    return ["fp32"], (
+        f"bf16 skipped: {cpu_model()} has no native bf16 (AMX / AVX512_BF16), where bf16 matrix "
+        "products are up to ~150x slower than fp32; --bf16 on runs it"
+    )
+
+
 _warned_slow_bf16: set[str] = set()
 
 
