@@ -358,8 +358,9 @@ def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[st
         )  # fmt: skip
         sk = "n/a" if real is None else _num(real["semantickitti_masks"]["overall"]["AP50"])
         curve = ", ".join(f"{r['step']}: {_num(r['mask_ap50'])}" for r in run["validation"])
+        summary = run["summary"]
         lines.append(
-            f"| {LABELS[name]} | {run['summary']['step']} | {run['summary']['seconds'] / 60:.0f} min "
+            f"| {LABELS[name]} | {summary['step']} | {summary['seconds'] / 60:.0f} min "
             f"| {_num(m['mask_ap50'])} | {_num(m['mask_ap70'])} | {_num(m['mask_ap'])} "
             f"| {_num(done, 3)} | {bev} | {sk} | {curve} |"
         )

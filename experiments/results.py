@@ -98,9 +98,7 @@ def train(name: str, run_dir: Path, config: str, data: str = "synthetic") -> Non
             "run_dir": str(run_dir.relative_to(REPO))
             if run_dir.is_relative_to(REPO)
             else str(run_dir),
-            "command": line(
-                "train", "--config", config, "--data", data, "--out", str(run_dir)
-            ),
+            "command": line("train", "--config", config, "--data", data, "--out", str(run_dir)),
             "config_file": config,
             "config": (run_dir / "config.yaml").read_text(),
             "summary": summary,
