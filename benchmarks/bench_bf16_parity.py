@@ -1,4 +1,6 @@
-"""Does the shipped checkpoint find the same vehicles in bf16 as in fp32? (issue 11, item 1)
+"""Does a trained checkpoint find the same vehicles in bf16 as in fp32? (issue 11, item 1)
+
+The checkpoint is the shipped one unless ``--checkpoint`` names another.
 
 The target: under bf16 autocast the same detections as fp32, mask IoU >= 0.95 per pair. On
 ``--scans`` synthetic KITTI-layout scans (seed 20261218, which no training or validation run
@@ -14,7 +16,7 @@ draws from), the fp32 detections are paired with each variant's by maximum mask 
 bf16 numerics do not depend on the CPU; only the speed does (a CPU without native bf16 emulates
 it, slowly). The machine line (`cowin.machine.describe_line`) comes first.
 
-    python benchmarks/bench_bf16_parity.py [--scans 8] [--threads 2] [--json FILE]
+    python benchmarks/bench_bf16_parity.py [--checkpoint PT] [--scans 8] [--threads 2] [--json FILE]
 """
 
 import argparse
@@ -26,6 +28,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+REPO = Path(__file__).resolve().parents[1]
 SEED = 20261218
 FP32_PARTS = ("encoder", "backbone", "decoder", "backbone, decoder")
 
@@ -72,6 +75,7 @@ def agreement(reference, other) -> dict:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", type=Path, help="default: the shipped checkpoint")
     parser.add_argument("--scans", type=int, default=8)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", type=Path, help="also write the results as JSON here")
@@ -82,22 +86,23 @@ def main() -> None:
     from cowin.machine import describe, describe_line
     from cowin.synth.sequence import generate_sequence
 
+    checkpoint = args.checkpoint or SHIPPED_CHECKPOINT
     torch.set_num_threads(args.threads)
     print(describe_line())
     warnings.filterwarnings("ignore", message=".*no native bf16.*")  # said once, above
     scans = [next(generate_sequence(SEED, i, 1)).frame.points for i in range(args.scans)]
-    reference = [cowin.load(SHIPPED_CHECKPOINT, precision="fp32").predict(p) for p in scans]
+    reference = [cowin.load(checkpoint, precision="fp32").predict(p) for p in scans]
 
     variants = {"bf16": ()}
     variants |= {f"bf16, {parts} in fp32": tuple(parts.split(", ")) for parts in FP32_PARTS}
     results = {}
     for name, parts in variants.items():
-        predictor = cowin.load(SHIPPED_CHECKPOINT, precision="bf16")
+        predictor = cowin.load(checkpoint, precision="bf16")
         for part in parts:
             keep_in_fp32(getattr(predictor.model, part))
         results[name] = agreement(reference, [predictor.predict(p) for p in scans])
 
-    noisy = cowin.load(SHIPPED_CHECKPOINT, precision="fp32")
+    noisy = cowin.load(checkpoint, precision="fp32")
     noise = torch.Generator().manual_seed(0)
 
     def perturb(module, inputs, encoded):
@@ -111,7 +116,7 @@ def main() -> None:
     )
 
     print(
-        f"{args.scans} synthetic scans (seed {SEED}), {SHIPPED_CHECKPOINT.name}; per scan: fp32 "
+        f"{args.scans} synthetic scans (seed {SEED}), {checkpoint}; per scan: fp32 "
         "detections / variant detections / pairs with mask IoU < 0.95 / min IoU"
     )
     for name, result in results.items():
@@ -123,8 +128,9 @@ def main() -> None:
         verdict = "met" if result["target_met"] else "missed"
         print(f"{name:<36}" + "  ".join(f"{c:>16}" for c in cells) + f"  target {verdict}")
     if args.json is not None:
-        checkpoint = f"checkpoints/{SHIPPED_CHECKPOINT.name}"
-        report = {"machine": describe(), "seed": SEED, "checkpoint": checkpoint}
+        named = checkpoint.resolve()
+        shown = named.relative_to(REPO) if named.is_relative_to(REPO) else named
+        report = {"machine": describe(), "seed": SEED, "checkpoint": str(shown)}
         args.json.write_text(json.dumps({**report, "results": results}, indent=2) + "\n")
         print(f"wrote {args.json}")
 
