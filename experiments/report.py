@@ -64,10 +64,24 @@ def _machine(info: dict) -> str:
 ALL = tuple(name for name, _, _ in MODELS)
 
 
+def periodic_post(run: dict) -> str:
+    """The post-processing of a run's validation during training, read from its config: runs made
+    before the defaults became ours (Mask2Former's score, the heaviest piece) used the literal
+    §3.5 (class score, the whole mask)."""
+    import yaml
+
+    post = yaml.safe_load(run.get("config") or "{}").get("postprocess") or {}
+    score, pieces = bool(post.get("mask_score")), post.get("components", "all")
+    if score and pieces == "largest":
+        return "ours"
+    return "literal" if not score and pieces == "all" else f"mask_score {score}, {pieces}"
+
+
 def training_table(folder: Path, models: tuple[str, ...] = ALL) -> list[str]:
     lines = [
-        "| row | config | steps | batch | seed | wall time | machine | best val mask AP50 (step) |",
-        "|---|---|---|---|---|---|---|---|",
+        "| row | config | steps | batch | seed | wall time | machine | best val mask AP50 (step) "
+        "| its post-processing |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name, label, _ in MODELS:
         run = _load(folder, f"train_{name}") if name in models else None
@@ -81,7 +95,7 @@ def training_table(folder: Path, models: tuple[str, ...] = ALL) -> list[str]:
         lines.append(
             f"| {label} | `{run['config_file']}` | {s['step']} | {batch} | {s['seed']} "
             f"| {s['seconds'] / 60:.0f} min | {_machine(s['machine'])} "
-            f"| {_num(s['best_value'])} ({s['best_step']}) |"
+            f"| {_num(s['best_value'])} ({s['best_step']}) | {periodic_post(run)} |"
         )
     return lines
 
@@ -343,7 +357,7 @@ def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[st
     lines = [
         "| row | steps | wall time | mask AP50 | mask AP70 | mask AP | footprint IoU >= 30 % "
         "| KITTI BEV moderate 0.7 / 0.5 | genuine SemanticKITTI mask AP50 "
-        "| periodic val AP50 (50 scenes, literal post-processing) by step |",
+        "| periodic val AP50 (50 scenes) by step |",
         "|---" * 10 + "|",
     ]
     for name in models:
@@ -358,6 +372,7 @@ def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[st
         )  # fmt: skip
         sk = "n/a" if real is None else _num(real["semantickitti_masks"]["overall"]["AP50"])
         curve = ", ".join(f"{r['step']}: {_num(r['mask_ap50'])}" for r in run["validation"])
+        curve += f" ({periodic_post(run)} post-processing)"
         summary = run["summary"]
         lines.append(
             f"| {LABELS[name]} | {summary['step']} | {summary['seconds'] / 60:.0f} min "

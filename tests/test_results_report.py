@@ -62,6 +62,7 @@ def test_longer_schedule_is_checked_against_the_targets_too(report, tmp_path: Pa
     assert any("| 0.450 | missed | 0.625 | missed |" in line for line in lines)
     assert any("not measured (no baseline at 5,400 steps)" in line for line in lines)
     run = {
+        "config": "postprocess:\n  mask_score: true\n  components: largest\n",
         "summary": {"step": 5400, "seconds": 600.0},
         "validation": [{"step": 1800, "mask_ap50": 3.25}, {"step": 5400, "mask_ap50": 9.5}],
     }
@@ -70,7 +71,8 @@ def test_longer_schedule_is_checked_against_the_targets_too(report, tmp_path: Pa
     assert any(row.startswith("| Co-Win (full) | not run |") for row in rows)  # no train_cowin
     long_row = next(row for row in rows if "5,400 steps)" in row)
     assert "| 5400 | 10 min | 86.0 | 20.0 | 1.0 | 0.625 | n/a | n/a |" in long_row
-    assert long_row.endswith("| 1800: 3.2, 5400: 9.5 |")
+    assert long_row.endswith("| 1800: 3.2, 5400: 9.5 (ours post-processing) |")
+    assert report.periodic_post({"config": "postprocess:\n  mask_score: false\n"}) == "literal"
 
 
 def test_waymo_table_has_every_range_band(report, tmp_path: Path) -> None:
