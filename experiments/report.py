@@ -62,6 +62,7 @@ def _machine(info: dict) -> str:
 
 
 ALL = tuple(name for name, _, _ in MODELS)
+SHIPPED = "cowin"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
 
 
 def periodic_post(run: dict) -> str:
@@ -472,12 +473,17 @@ def write_report(folder: Path, page: Path) -> None:
     page.write_text(text)
     print(f"wrote {page}")
     card = page.with_name("model-card.md")
-    main = ("cowin",)
+    main = (SHIPPED,)
+    run = _load(folder, f"train_{SHIPPED}")
     card.write_text(
         Path(__file__)
         .with_name("model_card_template.md")
         .read_text()
         .format(
+            name=SHIPPED,
+            config_file=dict((n, c) for n, _, c in MODELS)[SHIPPED],
+            run_dir=run["run_dir"] if run else f"runs/{SHIPPED}",
+            steps=run["summary"]["step"] if run else "?",
             training="\n".join(training_table(folder, main)),
             val="\n".join(val_table(folder, main)),
             kitti_synthetic="\n".join(kitti_table(folder, "kitti", main)),
