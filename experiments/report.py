@@ -62,7 +62,7 @@ def _machine(info: dict) -> str:
 
 
 ALL = tuple(name for name, _, _ in MODELS)
-SHIPPED = "cowin"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
+SHIPPED = "long"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
 
 
 def periodic_post(run: dict) -> str:
@@ -444,7 +444,7 @@ def plot_completion(folder: Path, models: tuple[str, ...], out: Path) -> bool:
 
 def write_report(folder: Path, page: Path) -> None:
     template = (Path(__file__).with_name("results_template.md")).read_text()
-    pair = ("cowin", "baseline")
+    pair = ("cowin", "long", "baseline")  # Co-Win on both schedules, and the baseline
     real = ("cowin", "sim2real", "baseline")  # the sim-to-real rows: before / after / baseline
     curves = plot_curves(folder, folder / "curves.png")
     completion = plot_completion(folder, pair, folder / "completion.png")
@@ -456,8 +456,8 @@ def write_report(folder: Path, page: Path) -> None:
         schedule="\n".join(schedule_table(folder)),
         kitti_synthetic="\n".join(kitti_table(folder, "kitti", pair)),
         completion="\n".join(completion_table(folder, pair)),
-        real_kitti="\n".join(kitti_table(folder, "real", real)),
-        real_masks="\n".join(real_masks_table(folder, real)),
+        real_kitti="\n".join(kitti_table(folder, "real", (*real, "long"))),
+        real_masks="\n".join(real_masks_table(folder, (*real, "long"))),
         sim2real="\n".join(sim2real_table(folder, real)),
         tune="\n".join(tune_table(folder)),
         post="\n".join(
