@@ -33,6 +33,8 @@ def _val(ap50: float, ap70: float, completion: float) -> dict:
 
 
 def test_tables_come_from_the_files(report, tmp_path: Path) -> None:
+    shipped = tmp_path / f"val_{report.SHIPPED}.json"  # the model card's row
+    shipped.write_text(json.dumps(_val(60.0, 20.0, 0.6875)))
     (tmp_path / "val_cowin.json").write_text(json.dumps(_val(87.25, 12.5, 0.8125)))
     (tmp_path / "val_baseline.json").write_text(json.dumps(_val(40.0, 6.0, 0.5)))
     page = tmp_path / "results.md"
@@ -43,7 +45,8 @@ def test_tables_come_from_the_files(report, tmp_path: Path) -> None:
     assert "| Co-Win mask AP50 >= 85 | 87.2 | met |" in text
     assert "| Co-Win mask AP70 >= baseline + 5 | 6.5 | met |" in text
     assert "| 0.812 | met |" in text
-    assert "0.812" in (tmp_path / "model-card.md").read_text()
+    card_iou = json.loads(shipped.read_text())["completion"]["mean_iou_visible_30"]
+    assert f"{card_iou:.3f}" in (tmp_path / "model-card.md").read_text()
     assert (tmp_path / "completion.png").is_file() and not (tmp_path / "curves.png").exists()
 
 
