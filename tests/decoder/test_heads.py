@@ -58,3 +58,15 @@ def test_kept_rows_are_an_fp32_product_of_bf16_outputs():
         torch.testing.assert_close(got, reference, atol=0, rtol=0)
     rounded = exact.bfloat16().float()
     assert not torch.equal(exact, rounded)  # the rounding this avoids is visible at this scale
+
+
+def test_kept_rows_stay_fp32_inside_bf16_autocast():
+    """The kept masks' product runs in fp32 even where the network runs under bf16 autocast,
+    which would otherwise cast the product's inputs back down and round every logit to 8 bits."""
+    embedding, pixel = embeddings()
+    index = torch.tensor([0, 3, 5])
+    exact = kept_mask_logits(embedding[0], pixel[0], index)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        got = kept_mask_logits(embedding[0], pixel[0], index)
+    assert got.dtype == torch.float32
+    torch.testing.assert_close(got, exact, atol=1e-5, rtol=0)

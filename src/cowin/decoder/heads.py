@@ -9,6 +9,7 @@ attention on area-pooled features (`attention_keep`), and at inference for the q
 post-processing keeps only (`kept_mask_logits`, §3.5).
 """
 
+import torch
 import torch.nn.functional as F
 from einops import einsum
 from jaxtyping import Bool, Float, Int
@@ -56,9 +57,12 @@ def kept_mask_logits(
     handful of rows (MKL on an AVX2 CPU does for 1 to 3, and matches bit for bit from 4): a
     different summation order, about 1e-6 at unit scale, so a cell whose logit lies that close
     to the mask threshold could flip. The product runs in fp32 whatever the network's precision
-    (bf16 autocast leaves bf16 outputs, and a logit rounded to bf16 keeps 8 bits): D rows are cheap.
+    (a logit rounded to bf16 keeps 8 bits): D rows are cheap. Casting the inputs up is not enough
+    inside a bf16 autocast region, which casts a matrix product's inputs back down, so autocast is
+    switched off around it.
     """
-    return einsum(embedding[kept].float(), pixel.float(), "d e, e y x -> d y x")
+    with torch.autocast(pixel.device.type, enabled=False):
+        return einsum(embedding[kept].float(), pixel.float(), "d e, e y x -> d y x")
 
 
 def attention_keep(
