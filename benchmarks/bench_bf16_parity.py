@@ -30,7 +30,16 @@ import torch
 
 REPO = Path(__file__).resolve().parents[1]
 SEED = 20261218
-FP32_PARTS = ("encoder", "backbone", "decoder", "backbone, decoder")
+# parts of `model` by attribute path; the decoder's sub-parts say where inside it bf16 hurts
+FP32_PARTS = (
+    "encoder",
+    "backbone",
+    "decoder",
+    "decoder.pixel_decoder",
+    "decoder.heads",
+    "decoder.pixel_decoder, decoder.heads",
+    "backbone, decoder",
+)
 
 
 def cast_up(value):
@@ -99,7 +108,7 @@ def main() -> None:
     for name, parts in variants.items():
         predictor = cowin.load(checkpoint, precision="bf16")
         for part in parts:
-            keep_in_fp32(getattr(predictor.model, part))
+            keep_in_fp32(functools.reduce(getattr, part.split("."), predictor.model))
         results[name] = agreement(reference, [predictor.predict(p) for p in scans])
 
     noisy = cowin.load(checkpoint, precision="fp32")
