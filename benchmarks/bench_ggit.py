@@ -27,28 +27,31 @@ from cowin.encoder.ggit import fit_ground_plane, global_statistics
 from cowin.geometry import Roi
 
 REPO = Path(__file__).resolve().parents[1]
-GROUND = {"cell": 2.0, "iterations": 3, "threshold": 0.2}  # the AFN defaults
 
 
-def in_roi_points(config: str) -> tuple[Tensor, Tensor, Roi]:
-    """The scan's in-ROI points as a batch of one: (points, batch_index, roi)."""
+def in_roi_points(config: str) -> tuple[Tensor, Tensor, Roi, dict]:
+    """The scan's in-ROI points as a batch of one, and the config's ground-plane fit settings:
+    (points, batch_index, roi, fit_ground_plane's keywords)."""
     from cowin.experiment import load_experiment
 
-    roi = load_experiment(config).model.grid.roi
+    model = load_experiment(config).model
+    roi, afn = model.grid.roi, model.afn
+    ground = {"cell": afn.ground_cell, "iterations": afn.ground_iterations,
+              "threshold": afn.ground_inlier_threshold}  # fmt: skip
     scan, _ = load_scan()
     points = torch.from_numpy(scan[roi.contains(scan)])
-    return points, torch.zeros(len(points), dtype=torch.int64), roi
+    return points, torch.zeros(len(points), dtype=torch.int64), roi, ground
 
 
-def descriptor_calls(points: Tensor, index: Tensor, roi: Roi) -> dict:
+def descriptor_calls(points: Tensor, index: Tensor, roi: Roi, ground: dict) -> dict:
     """Statistics and ground plane of the one scan, by the batch-1 path and by the scatter path
     (a second, empty sample; only the first sample's row is kept)."""
     xyz = points[:, :3]
     return {
         "statistics, batch-1 path": lambda: global_statistics(points, index, 1, roi),
         "statistics, scatter path": lambda: global_statistics(points, index, 2, roi)[:1],
-        "ground plane, batch-1 path": lambda: fit_ground_plane(xyz, index, 1, roi, **GROUND),
-        "ground plane, scatter path": lambda: fit_ground_plane(xyz, index, 2, roi, **GROUND)[:1],
+        "ground plane, batch-1 path": lambda: fit_ground_plane(xyz, index, 1, roi, **ground),
+        "ground plane, scatter path": lambda: fit_ground_plane(xyz, index, 2, roi, **ground)[:1],
     }
 
 
@@ -62,8 +65,8 @@ def main() -> None:
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print(describe_line())
-    points, index, roi = in_roi_points(args.config)
-    calls = descriptor_calls(points, index, roi)
+    points, index, roi, ground = in_roi_points(args.config)
+    calls = descriptor_calls(points, index, roi, ground)
     with torch.no_grad():
         times = timed_interleaved(calls, args.repeats)
         results = {name: call() for name, call in calls.items()}

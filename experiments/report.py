@@ -40,6 +40,7 @@ MODELS = (
     ("cowin_literal", "Co-Win (full), literal post-processing", "configs/kitti_cpu.yaml"),
 )
 LABELS = {name: label for name, label, _ in MODELS}
+CONFIGS = {name: config for name, _, config in MODELS}
 COLOURS = {name: f"C{k}" for k, (name, _, _) in enumerate(MODELS)}  # one colour per row, every plot
 
 
@@ -65,17 +66,29 @@ ALL = tuple(name for name, _, _ in MODELS)
 SHIPPED = "long"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
 
 
+# The post-processing of every row, spelled out because a checkpoint carries the postprocess
+# section it was trained with: "ours" = the defaults of cowin.inference.postprocess (Mask2Former's
+# instance score, the heaviest connected piece of each mask), "literal" = the paper's §3.5 alone.
+# experiments/results.py passes them to the cowin commands.
+POSTPROCESS = {
+    "ours": {"mask_score": True, "components": "largest"},
+    "literal": {"mask_score": False, "components": "all"},
+}
+
+
 def periodic_post(run: dict) -> str:
-    """The post-processing of a run's validation during training, read from its config: runs made
-    before the defaults became ours (Mask2Former's score, the heaviest piece) used the literal
-    §3.5 (class score, the whole mask)."""
+    """The name in `POSTPROCESS` of a run's post-processing during training, read from its config:
+    runs made before the defaults became ours used the literal §3.5 (a config of that time has no
+    ``components`` key: every piece was kept)."""
     import yaml
 
     post = yaml.safe_load(run.get("config") or "{}").get("postprocess") or {}
-    score, pieces = bool(post.get("mask_score")), post.get("components", "all")
-    if score and pieces == "largest":
-        return "ours"
-    return "literal" if not score and pieces == "all" else f"mask_score {score}, {pieces}"
+    found = {
+        "mask_score": bool(post.get("mask_score")),
+        "components": post.get("components", "all"),
+    }
+    names = [name for name, settings in POSTPROCESS.items() if settings == found]
+    return names[0] if names else f"mask_score {found['mask_score']}, {found['components']}"
 
 
 def training_table(folder: Path, models: tuple[str, ...] = ALL) -> list[str]:
@@ -481,7 +494,7 @@ def write_report(folder: Path, page: Path) -> None:
         .read_text()
         .format(
             name=SHIPPED,
-            config_file=dict((n, c) for n, _, c in MODELS)[SHIPPED],
+            config_file=CONFIGS[SHIPPED],
             run_dir=run["run_dir"] if run else f"runs/{SHIPPED}",
             steps=run["summary"]["step"] if run else "?",
             training="\n".join(training_table(folder, main)),

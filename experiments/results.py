@@ -29,18 +29,14 @@ import sys
 import time
 from pathlib import Path
 
+# experiments/ is sys.path[0] when this file runs as a script; report.py names the post-processings
+from report import POSTPROCESS, write_report
+
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = REPO / "docs" / "results"
 REAL = REPO.parent / "shared" / "data" / "real"
 VAL_SCENES = 200
 VAL_SEED = 2**32 - 1  # cowin.data.config.SYNTHETIC_VAL_SEED (checked in main)
-# The post-processing of every row, spelled out because a checkpoint carries the postprocess
-# section it was trained with: "ours" = the defaults of cowin.inference.postprocess (Mask2Former's
-# instance score, the heaviest connected piece of each mask), "literal" = the paper's §3.5 alone.
-POSTPROCESS = {
-    "ours": {"mask_score": True, "components": "largest"},
-    "literal": {"mask_score": False, "components": "all"},
-}
 
 
 def post_sets(post: str | dict = "ours") -> tuple[str, ...]:
@@ -347,8 +343,6 @@ def main() -> None:
     elif args.what == "tune":
         tune(args.name, args.checkpoint, args.work)
     else:
-        from report import write_report  # experiments/report.py
-
         write_report(RESULTS, REPO / "docs" / "results.md")
 
 
