@@ -115,8 +115,8 @@ def test_the_synthetic_config_runs_a_forward():
 AUGMENT_ROWS = {"sim2real_cpu"}  # the same model, trained with more augmentation
 # a second-seed row and the row it repeats
 SEED_ROWS = {"cowin_seed1_cpu": "../kitti_cpu", "baseline_seed1_cpu": "baseline_cpu"}
-# a longer-schedule row: the main model with more steps (and its cadence) and nothing else
-SCHEDULE_ROWS = {"cowin_long_cpu"}
+# a longer-schedule row and the row it lengthens: more steps (and their cadence) and nothing else
+SCHEDULE_ROWS = {"cowin_long_cpu": "../kitti_cpu", "baseline_long_cpu": "baseline_cpu"}
 
 
 def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
@@ -152,18 +152,21 @@ def test_second_seed_rows_change_the_training_seed_only():
 
 
 def test_schedule_rows_change_the_schedule_length_only():
-    """Issue 10: a longer-schedule row is the main model trained for more steps (with its
-    validation and checkpoint cadence and thread count); the same lr, warmup, decay and seed, so
-    its gain over the main model is the schedule's."""
-    main = load_experiment(CONFIGS / "kitti_cpu.yaml")
+    """Issue 10: a longer-schedule row is its twin trained for more steps (with its validation
+    and checkpoint cadence and thread count); the same lr, warmup, decay and seed, so its gain
+    over the twin is the schedule's."""
     cadence = ("steps", "threads", "val_every", "checkpoint_every")
-    for stem in SCHEDULE_ROWS:
+    long_steps = set()
+    for stem, twin in SCHEDULE_ROWS.items():
         row = load_experiment(CONFIGS / "results" / f"{stem}.yaml")
-        assert row.train.steps > main.train.steps, stem
-        same = {name: getattr(main.train, name) for name in cadence}
-        assert replace(row.train, **same) == main.train, stem
+        base = load_experiment((CONFIGS / "results" / f"{twin}.yaml").resolve())
+        assert row.train.steps > base.train.steps, stem
+        same = {name: getattr(base.train, name) for name in cadence}
+        assert replace(row.train, **same) == base.train, stem
         for section in ("model", "data", "targets", "augment", "loss", "postprocess"):
-            assert getattr(row, section) == getattr(main, section), (stem, section)
+            assert getattr(row, section) == getattr(base, section), (stem, section)
+        long_steps.add(row.train.steps)
+    assert len(long_steps) == 1  # the long rows share one schedule, so they compare
 
 
 def test_cpu_budget_grid_covers_kittis_labelled_view():
