@@ -30,6 +30,11 @@ MODELS = (
     ("cowin_seed1", "Co-Win (full), seed 1", "configs/results/cowin_seed1_cpu.yaml"),
     ("long", "Co-Win (full), 3x schedule (5,400 steps)", "configs/results/cowin_long_cpu.yaml"),
     (
+        "baseline_long",
+        "PointPillars + ResNet-50 (baseline), 3x schedule (5,400 steps)",
+        "configs/results/baseline_long_cpu.yaml",
+    ),
+    (
         "sim2real",
         "Co-Win (full), sim-to-real augmentation",
         "configs/results/sim2real_cpu.yaml",
@@ -337,36 +342,46 @@ def _metric(folder: Path, name: str, key: str | None) -> float | None:
     return _val_value(_load(folder, f"val_{name}"), key)
 
 
-def targets_table(folder: Path, longer: str = "long") -> list[str]:
+def targets_table(
+    folder: Path, longer: str = "long", longer_baseline: str = "baseline_long"
+) -> list[str]:
     """Issue 10's targets, each checked against the JSON files: for the main model and for the
-    same model on the longer schedule (``val_LONGER.json``), whose AP70 margin would need a
-    baseline on that schedule too."""
-    ap50, ap70 = _metric(folder, "cowin", "mask_ap50"), _metric(folder, "cowin", "mask_ap70")
-    base70 = _metric(folder, "baseline", "mask_ap70")
-    completion = _metric(folder, "cowin", None)
-    margin = None if ap70 is None or base70 is None else ap70 - base70
-    long_ap50, long_done = _metric(folder, longer, "mask_ap50"), _metric(folder, longer, None)
+    same model on the longer schedule (``val_LONGER.json``), whose AP70 margin is taken over the
+    baseline on that same schedule (``val_LONGER_BASELINE.json``)."""
+
+    def margin(cowin: str, baseline: str) -> float | None:
+        ap70, base70 = _metric(folder, cowin, "mask_ap70"), _metric(folder, baseline, "mask_ap70")
+        return None if ap70 is None or base70 is None else ap70 - base70
 
     def verdict(value: float | None, goal: float) -> str:
         return "not measured" if value is None else ("met" if value >= goal else "missed")
 
+    def long_verdict(value: float | None, missing: str) -> str:
+        return f"not measured (no {missing} at 5,400 steps)" if value is None else verdict(value, 5)
+
+    ap50, completion = _metric(folder, "cowin", "mask_ap50"), _metric(folder, "cowin", None)
+    short_margin, long_margin = margin("cowin", "baseline"), margin(longer, longer_baseline)
+    long_ap50, long_done = _metric(folder, longer, "mask_ap50"), _metric(folder, longer, None)
+    missing = "baseline" if _metric(folder, longer, "mask_ap70") is not None else "Co-Win run"
     return [
         "| target | Co-Win, 1,800 steps | verdict | Co-Win, 5,400 steps | verdict |",
         "|---|---|---|---|---|",
         f"| Co-Win mask AP50 >= 85 | {_num(ap50)} | {verdict(ap50, 85.0)} "
         f"| {_num(long_ap50)} | {verdict(long_ap50, 85.0)} |",
-        f"| Co-Win mask AP70 >= baseline + 5 | {_num(margin)} | {verdict(margin, 5.0)} "
-        "| n/a | not measured (no baseline at 5,400 steps) |",
+        f"| Co-Win mask AP70 >= baseline + 5 (same schedule) | {_num(short_margin)} "
+        f"| {verdict(short_margin, 5.0)} | {_num(long_margin)} "
+        f"| {long_verdict(long_margin, missing)} |",
         f"| mean footprint IoU >= 0.8 for vehicles >= 30 % visible | {_num(completion, 3)} "
         f"| {verdict(completion, 0.8)} | {_num(long_done, 3)} | {verdict(long_done, 0.8)} |",
     ]
 
 
-SCHEDULES = ("cowin", "long")  # one model, seed and lr schedule shape; 1,800 and 5,400 steps
+# two models, each on 1,800 and 5,400 steps with one seed and lr schedule shape
+SCHEDULES = ("baseline", "baseline_long", "cowin", "long")
 
 
 def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[str]:
-    """The same model on two schedule lengths: the final scores on synthetic val (200 scans), as
+    """Each model on two schedule lengths: the final scores on synthetic val (200 scans), as
     KITTI result files, and on the genuine SemanticKITTI scans, with each run's periodic val."""
     lines = [
         "| row | steps | wall time | mask AP50 | mask AP70 | mask AP | footprint IoU >= 30 % "
@@ -455,9 +470,12 @@ def plot_completion(folder: Path, models: tuple[str, ...], out: Path) -> bool:
     return True
 
 
+LONG = ("long", "baseline_long")  # the 5,400-step rows
+
+
 def write_report(folder: Path, page: Path) -> None:
     template = (Path(__file__).with_name("results_template.md")).read_text()
-    pair = ("cowin", "long", "baseline")  # Co-Win on both schedules, and the baseline
+    pair = ("cowin", "long", "baseline", "baseline_long")  # both models on both schedules
     real = ("cowin", "sim2real", "baseline")  # the sim-to-real rows: before / after / baseline
     curves = plot_curves(folder, folder / "curves.png")
     completion = plot_completion(folder, pair, folder / "completion.png")
@@ -469,8 +487,8 @@ def write_report(folder: Path, page: Path) -> None:
         schedule="\n".join(schedule_table(folder)),
         kitti_synthetic="\n".join(kitti_table(folder, "kitti", pair)),
         completion="\n".join(completion_table(folder, pair)),
-        real_kitti="\n".join(kitti_table(folder, "real", (*real, "long"))),
-        real_masks="\n".join(real_masks_table(folder, (*real, "long"))),
+        real_kitti="\n".join(kitti_table(folder, "real", (*real, *LONG))),
+        real_masks="\n".join(real_masks_table(folder, (*real, *LONG))),
         sim2real="\n".join(sim2real_table(folder, real)),
         tune="\n".join(tune_table(folder)),
         post="\n".join(

@@ -43,7 +43,7 @@ def test_tables_come_from_the_files(report, tmp_path: Path) -> None:
     assert "| Co-Win (full) | 1.0 | 87.2 | 12.5 | 60.0 | 30.0 | 123 | 45 |" in text
     assert "| + AFN | not run |" in text  # a row without a file says so
     assert "| Co-Win mask AP50 >= 85 | 87.2 | met |" in text
-    assert "| Co-Win mask AP70 >= baseline + 5 | 6.5 | met |" in text
+    assert "| Co-Win mask AP70 >= baseline + 5 (same schedule) | 6.5 | met |" in text
     assert "| 0.812 | met |" in text
     card_iou = json.loads(shipped.read_text())["completion"]["mean_iou_visible_30"]
     assert f"{card_iou:.3f}" in (tmp_path / "model-card.md").read_text()
@@ -54,7 +54,8 @@ def test_missed_targets_say_so(report, tmp_path: Path) -> None:
     (tmp_path / "val_cowin.json").write_text(json.dumps(_val(4.9, 0.2, 0.378)))
     lines = report.targets_table(tmp_path)
     assert any(line.startswith("| Co-Win mask AP50 >= 85 | 4.9 | missed |") for line in lines)
-    assert any("baseline + 5 | n/a | not measured" in line for line in lines)
+    assert any("same schedule) | n/a | not measured | n/a | not measured (no Co-Win run" in line
+               for line in lines)  # fmt: skip
 
 
 def test_longer_schedule_is_checked_against_the_targets_too(report, tmp_path: Path) -> None:
@@ -72,10 +73,19 @@ def test_longer_schedule_is_checked_against_the_targets_too(report, tmp_path: Pa
     (tmp_path / "train_long.json").write_text(json.dumps(run))
     rows = report.schedule_table(tmp_path)
     assert any(row.startswith("| Co-Win (full) | not run |") for row in rows)  # no train_cowin
-    long_row = next(row for row in rows if "5,400 steps)" in row)
+    long_row = next(row for row in rows if row.startswith("| Co-Win (full), 3x schedule"))
     assert "| 5400 | 10 min | 86.0 | 20.0 | 1.0 | 0.625 | n/a | n/a |" in long_row
     assert long_row.endswith("| 1800: 3.2, 5400: 9.5 (ours post-processing) |")
     assert report.periodic_post({"config": "postprocess:\n  mask_score: false\n"}) == "literal"
+
+
+def test_longer_schedule_margin_is_over_the_baseline_on_that_schedule(report, tmp_path) -> None:
+    (tmp_path / "val_baseline.json").write_text(json.dumps(_val(20.0, 5.0, 0.4)))
+    (tmp_path / "val_cowin.json").write_text(json.dumps(_val(30.0, 6.0, 0.45)))
+    (tmp_path / "val_long.json").write_text(json.dumps(_val(55.0, 20.5, 0.625)))
+    (tmp_path / "val_baseline_long.json").write_text(json.dumps(_val(40.0, 14.25, 0.5)))
+    margin = next(line for line in report.targets_table(tmp_path) if "baseline + 5" in line)
+    assert margin.endswith("| 1.0 | missed | 6.2 | met |")  # 20.5 - 14.25, not 20.5 - 5.0
 
 
 def test_waymo_table_has_every_range_band(report, tmp_path: Path) -> None:
