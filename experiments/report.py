@@ -342,16 +342,18 @@ def _metric(folder: Path, name: str, key: str | None) -> float | None:
     return _val_value(_load(folder, f"val_{name}"), key)
 
 
-def targets_table(
-    folder: Path, longer: str = "long", longer_baseline: str = "baseline_long"
-) -> list[str]:
+LONG = ("long", "baseline_long")  # the 5,400-step rows: Co-Win and the baseline
+
+
+def targets_table(folder: Path, longer: str = LONG[0], longer_baseline: str = LONG[1]) -> list[str]:
     """Issue 10's targets, each checked against the JSON files: for the main model and for the
     same model on the longer schedule (``val_LONGER.json``), whose AP70 margin is taken over the
     baseline on that same schedule (``val_LONGER_BASELINE.json``)."""
+    rows = ("cowin", "baseline", longer, longer_baseline)
+    ap70 = {name: _metric(folder, name, "mask_ap70") for name in rows}
 
     def margin(cowin: str, baseline: str) -> float | None:
-        ap70, base70 = _metric(folder, cowin, "mask_ap70"), _metric(folder, baseline, "mask_ap70")
-        return None if ap70 is None or base70 is None else ap70 - base70
+        return None if None in (ap70[cowin], ap70[baseline]) else ap70[cowin] - ap70[baseline]
 
     def verdict(value: float | None, goal: float) -> str:
         return "not measured" if value is None else ("met" if value >= goal else "missed")
@@ -362,7 +364,7 @@ def targets_table(
     ap50, completion = _metric(folder, "cowin", "mask_ap50"), _metric(folder, "cowin", None)
     short_margin, long_margin = margin("cowin", "baseline"), margin(longer, longer_baseline)
     long_ap50, long_done = _metric(folder, longer, "mask_ap50"), _metric(folder, longer, None)
-    missing = "baseline" if _metric(folder, longer, "mask_ap70") is not None else "Co-Win run"
+    missing = "baseline" if ap70[longer] is not None else "Co-Win run"
     return [
         "| target | Co-Win, 1,800 steps | verdict | Co-Win, 5,400 steps | verdict |",
         "|---|---|---|---|---|",
@@ -468,9 +470,6 @@ def plot_completion(folder: Path, models: tuple[str, ...], out: Path) -> bool:
     figure.savefig(out, dpi=110)
     plt.close(figure)
     return True
-
-
-LONG = ("long", "baseline_long")  # the 5,400-step rows
 
 
 def write_report(folder: Path, page: Path) -> None:

@@ -128,7 +128,7 @@ def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
     assert {p.stem for p in rows} >= {"baseline_cpu", "afn_cpu", "spcn_cpu", "ggit_cpu"}
     assert {p.stem for p in rows} >= AUGMENT_ROWS
     for path in rows:
-        if path.stem in SEED_ROWS.keys() | SCHEDULE_ROWS:
+        if path.stem in SEED_ROWS.keys() | SCHEDULE_ROWS.keys():
             continue  # the seed and schedule rows have tests of their own below
         row = load_experiment(path)
         changed = "augment" if path.stem in AUGMENT_ROWS else "model"
@@ -139,16 +139,23 @@ def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
                 assert getattr(row, section) == getattr(main, section), (path, section)
 
 
+def row_and_twin(stem: str, twin: str):
+    """A results row and the row it repeats (a path relative to configs/results/), checked to be
+    equal outside ``train``, which the caller compares."""
+    row = load_experiment(CONFIGS / "results" / f"{stem}.yaml")
+    base = load_experiment((CONFIGS / "results" / f"{twin}.yaml").resolve())
+    for section in ("model", "data", "targets", "augment", "loss", "postprocess"):
+        assert getattr(row, section) == getattr(base, section), (stem, section)
+    return row, base
+
+
 def test_second_seed_rows_change_the_training_seed_only():
     """Issue 10: a second-seed row is its twin with another ``train.seed`` and nothing else, so
     the two runs' gap is run-to-run spread."""
     for stem, twin in SEED_ROWS.items():
-        row = load_experiment(CONFIGS / "results" / f"{stem}.yaml")
-        base = load_experiment((CONFIGS / "results" / f"{twin}.yaml").resolve())
+        row, base = row_and_twin(stem, twin)
         assert row.train.seed != base.train.seed, stem
         assert replace(row.train, seed=base.train.seed) == base.train, stem
-        for section in ("model", "data", "targets", "augment", "loss", "postprocess"):
-            assert getattr(row, section) == getattr(base, section), (stem, section)
 
 
 def test_schedule_rows_change_the_schedule_length_only():
@@ -158,13 +165,10 @@ def test_schedule_rows_change_the_schedule_length_only():
     cadence = ("steps", "threads", "val_every", "checkpoint_every")
     long_steps = set()
     for stem, twin in SCHEDULE_ROWS.items():
-        row = load_experiment(CONFIGS / "results" / f"{stem}.yaml")
-        base = load_experiment((CONFIGS / "results" / f"{twin}.yaml").resolve())
+        row, base = row_and_twin(stem, twin)
         assert row.train.steps > base.train.steps, stem
         same = {name: getattr(base.train, name) for name in cadence}
         assert replace(row.train, **same) == base.train, stem
-        for section in ("model", "data", "targets", "augment", "loss", "postprocess"):
-            assert getattr(row, section) == getattr(base, section), (stem, section)
         long_steps.add(row.train.steps)
     assert len(long_steps) == 1  # the long rows share one schedule, so they compare
 
