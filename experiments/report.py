@@ -40,6 +40,11 @@ MODELS = (
         "configs/results/sim2real_cpu.yaml",
     ),
     ("realtime", "Co-Win real-time (0.5 m cells, issue 11)", "configs/kitti_realtime.yaml"),
+    (
+        "realtime_long",
+        "Co-Win real-time (0.5 m cells), 3x schedule (5,400 steps)",
+        "configs/results/realtime_long_cpu.yaml",
+    ),
     # the same checkpoints as baseline / cowin, post-processed by the paper's §3.5 alone
     ("baseline_literal", "baseline, literal post-processing", "configs/results/baseline_cpu.yaml"),
     ("cowin_literal", "Co-Win (full), literal post-processing", "configs/kitti_cpu.yaml"),
@@ -378,8 +383,32 @@ def targets_table(folder: Path, longer: str = LONG[0], longer_baseline: str = LO
     ]
 
 
-# two models, each on 1,800 and 5,400 steps with one seed and lr schedule shape
-SCHEDULES = ("baseline", "baseline_long", "cowin", "long")
+# three models, each on 1,800 and 5,400 steps with one seed and lr schedule shape
+SCHEDULES = ("baseline", "baseline_long", "cowin", "long", "realtime", "realtime_long")
+# (schedule, main model, real-time model): issue 11 item 4 compares them on one schedule
+REALTIME_PAIRS = (("1,800", "cowin", "realtime"), ("5,400", "long", "realtime_long"))
+
+
+def realtime_table(folder: Path, pairs: tuple[tuple[str, ...], ...] = REALTIME_PAIRS) -> list[str]:
+    """Issue 11's accuracy target for the real-time config: its mask AP50 within 3 points of the
+    main model's, each pair trained on one schedule and scored on the same 200 val scans."""
+    lines = [
+        "| schedule | main model mask AP50 | real-time mask AP50 | real-time - main "
+        "| target: within 3 | main mask AP70 | real-time mask AP70 "
+        "| main footprint IoU >= 30 % | real-time footprint IoU >= 30 % |",
+        "|---" * 9 + "|",
+    ]
+    for steps, main, fast in pairs:
+        ap50 = {n: _metric(folder, n, "mask_ap50") for n in (main, fast)}
+        gap = None if None in ap50.values() else ap50[fast] - ap50[main]
+        verdict = "not measured" if gap is None else ("met" if gap >= -3.0 else "missed")
+        lines.append(
+            f"| {steps} steps | {_num(ap50[main])} | {_num(ap50[fast])} | {_num(gap)} "
+            f"| {verdict} | {_num(_metric(folder, main, 'mask_ap70'))} "
+            f"| {_num(_metric(folder, fast, 'mask_ap70'))} "
+            f"| {_num(_metric(folder, main, None), 3)} | {_num(_metric(folder, fast, None), 3)} |"
+        )
+    return lines
 
 
 def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[str]:
@@ -484,6 +513,7 @@ def write_report(folder: Path, page: Path) -> None:
         val="\n".join(val_table(folder)),
         seeds="\n".join(seed_table(folder)),
         schedule="\n".join(schedule_table(folder)),
+        realtime="\n".join(realtime_table(folder)),
         kitti_synthetic="\n".join(kitti_table(folder, "kitti", pair)),
         completion="\n".join(completion_table(folder, pair)),
         real_kitti="\n".join(kitti_table(folder, "real", (*real, *LONG))),

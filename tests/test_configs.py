@@ -116,7 +116,11 @@ AUGMENT_ROWS = {"sim2real_cpu"}  # the same model, trained with more augmentatio
 # a second-seed row and the row it repeats
 SEED_ROWS = {"cowin_seed1_cpu": "../kitti_cpu", "baseline_seed1_cpu": "baseline_cpu"}
 # a longer-schedule row and the row it lengthens: more steps (and their cadence) and nothing else
-SCHEDULE_ROWS = {"cowin_long_cpu": "../kitti_cpu", "baseline_long_cpu": "baseline_cpu"}
+SCHEDULE_ROWS = {
+    "cowin_long_cpu": "../kitti_cpu",
+    "baseline_long_cpu": "baseline_cpu",
+    "realtime_long_cpu": "../kitti_realtime",
+}
 
 
 def test_cpu_budget_rows_share_grid_schedule_data_and_seed():

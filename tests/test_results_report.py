@@ -150,3 +150,17 @@ def test_tune_table_reads_both_halves(report, tmp_path: Path) -> None:
     (tmp_path / "tune_cowin.json").write_text(json.dumps({"variants": variants}))
     assert "| ours (both) | 30.2 | 10.0 | 5.0 | 1.0 | 70.0 | 71.0 |" in report.tune_table(tmp_path)
     assert report.tune_table(tmp_path, "baseline") == ["not run"]
+
+
+def test_realtime_accuracy_is_compared_on_one_schedule(report, tmp_path: Path) -> None:
+    """Issue 11 item 4: the real-time row is within 3 points of mask AP50 of the main model
+    trained on the same schedule, never of the main model on another one."""
+    (tmp_path / "val_cowin.json").write_text(json.dumps(_val(31.25, 6.0, 0.45)))
+    (tmp_path / "val_realtime.json").write_text(json.dumps(_val(27.5, 5.5, 0.4375)))
+    (tmp_path / "val_long.json").write_text(json.dumps(_val(54.5, 20.0, 0.625)))
+    (tmp_path / "val_realtime_long.json").write_text(json.dumps(_val(52.0, 19.0, 0.6)))
+    short, long = report.realtime_table(tmp_path)[2:]
+    assert short == "| 1,800 steps | 31.2 | 27.5 | -3.8 | missed | 6.0 | 5.5 | 0.450 | 0.438 |"
+    assert long == "| 5,400 steps | 54.5 | 52.0 | -2.5 | met | 20.0 | 19.0 | 0.625 | 0.600 |"
+    (tmp_path / "val_realtime_long.json").unlink()
+    assert "| n/a | not measured |" in report.realtime_table(tmp_path)[3]
