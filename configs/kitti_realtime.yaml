@@ -7,6 +7,9 @@
 # with 1 m height bins 0.76x; 0.6 m cells 0.70x (a 1.8 m-wide car is 3 cells). The cell size
 # alone brought the trained model under 100 ms a scan (87 ms against kitti_cpu's 108 ms,
 # docs/benchmarks/realtime_2026-12-22_amd-epyc.json), so nothing else was cut.
+# Trained 5,400 steps (configs/results/realtime_long_cpu.yaml) it detects more and its decode
+# grows: 101.5 ms against the main model's 129.8 ms (docs/benchmarks/realtime_long_2026-12-22_
+# amd-epyc.json), and its mask AP50 is 8.8 below the main model's (docs/results.md).
 #   cowin train --config configs/kitti_realtime.yaml --data synthetic --out runs/realtime
 #   python benchmarks/bench_realtime.py --row main=checkpoints/cowin_synthetic.pt \
 #       --row realtime=runs/realtime/last.pt
