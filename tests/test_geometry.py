@@ -247,6 +247,18 @@ def test_iou_3d_matches_shapely_times_height(rng: np.random.Generator) -> None:
         assert iou[i, i] == pytest.approx(inter / union, abs=1e-9)  # column i holds box 9 - i
 
 
+def test_unique_points_is_np_unique_by_rows(rng) -> None:
+    """`convex_hull`'s dedupe gives np.unique(axis=0)'s rows in its order, so Qhull's input and
+    every hull are unchanged: cell corners on a lattice (many repeats), signed zeros, empty."""
+    from cowin.geometry.rect import unique_points
+
+    for n in (0, 1, 2, 3, 7, 50, 400):
+        points = rng.integers(-3, 4, size=(n, 2)) * 0.4
+        np.testing.assert_array_equal(unique_points(points), np.unique(points, axis=0))
+    zeros = np.array([[0.0, -0.0], [-0.0, 0.0], [1.0, 2.0]])
+    assert len(unique_points(zeros)) == len(np.unique(zeros, axis=0)) == 2
+
+
 def test_convex_hull_is_ccw_and_handles_degenerate_sets() -> None:
     points = np.array([[0.0, 0], [2, 0], [2, 1], [0, 1], [1, 0.5]])
     hull = convex_hull(points)

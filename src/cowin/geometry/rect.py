@@ -13,9 +13,21 @@ def polygon_area(polygon: Float[np.ndarray, "V 2"]) -> float:
     return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1)))
 
 
+def unique_points(points: Float[np.ndarray, "N 2"]) -> Float[np.ndarray, "U 2"]:
+    """``np.unique(points, axis=0)``, the same rows in the same (x, then y) order, without its
+    structured-dtype sort: that sort was two thirds of a BEV mask's hull (issue 11)."""
+    if len(points) == 0:
+        return points.reshape(0, 2)
+    ordered = points[np.lexsort((points[:, 1], points[:, 0]))]
+    new = np.empty(len(ordered), dtype=bool)
+    new[0] = True
+    np.any(ordered[1:] != ordered[:-1], axis=1, out=new[1:])
+    return ordered[new]
+
+
 def convex_hull(points: Float[np.ndarray, "N 2"]) -> Float[np.ndarray, "V 2"]:
     """Counter-clockwise convex hull; degenerate sets (< 3 points, collinear): their extremes."""
-    unique = np.unique(points, axis=0)
+    unique = unique_points(points)
     if len(unique) >= 3:
         try:
             hull = ConvexHull(unique)

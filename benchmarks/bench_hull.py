@@ -1,0 +1,75 @@
+"""The hulls of a scan's detected masks: `convex_hull`'s row dedupe against `np.unique` (issue 11).
+
+Every detection's footprint and box come from the convex hull of its cells' corners
+(`cowin.inference.postprocess._geometry`). Its dedupe was ``np.unique(points, axis=0)``, whose
+structured-dtype sort was most of the hull's time; `cowin.geometry.rect.unique_points` gives the
+same rows in the same order from a lexsort. The baseline is the former hull (``np.unique``, then
+the same Qhull call), defined here; both take turns in one process (bench_backbone's
+`timed_interleaved`) over the masks the shipped checkpoint detects on one real-sized scan (KITTI
+``000008.bin`` when the genuine samples are present, else bench_model's ring pattern), and the
+decode of that scan (`Predictor.decode_sample`) is timed beside them. It prints the ratio and
+checks that both give the same hulls. The machine line comes first.
+
+    python benchmarks/bench_hull.py [--threads 2] [--repeats 20] [--checkpoint PATH]
+"""
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+import torch
+
+# benchmarks/ is sys.path[0] when this file runs as a script
+from bench_backbone import timed_interleaved
+from bench_model import load_scan
+from scipy.spatial import ConvexHull
+
+from cowin.geometry import cell_corners, convex_hull
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def former_hull(points: np.ndarray) -> np.ndarray:
+    """`convex_hull` as it was before 2026-12-22, for the non-degenerate masks timed here."""
+    unique = np.unique(points, axis=0)
+    return unique[ConvexHull(unique).vertices]
+
+
+def main() -> None:
+    import cowin
+    from cowin.machine import describe_line
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--checkpoint", default=str(REPO / "checkpoints" / "cowin_synthetic.pt"))
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print(describe_line())
+    model = cowin.load(args.checkpoint)
+    scan, name = load_scan()
+    outputs = model.forward([scan])
+    detections = model.decode_sample(outputs, 0, scan)
+    corners = [cell_corners(detections.grid, *np.nonzero(m)) for m in np.asarray(detections.masks)]
+    corners = [c for c in corners if len(np.unique(c, axis=0)) >= 3]  # Qhull's input, both ways
+    calls = {
+        "hulls, np.unique (former)": lambda: [former_hull(c) for c in corners],
+        "hulls, unique_points": lambda: [convex_hull(c) for c in corners],
+        "decode (whole post-processing)": lambda: model.decode_sample(outputs, 0, scan),
+    }
+    times = timed_interleaved(calls, args.repeats)
+    same = all(
+        np.array_equal(former_hull(c), convex_hull(c)) for c in corners
+    )  # same vertices in the same order
+    print(f"{name}: {len(corners)} detected masks, {sum(map(len, corners))} cell corners")
+    print(f"min (median) ms of {args.repeats} rounds")
+    for label, t in times.items():
+        print(f"  {label:<34}{t['min_s'] * 1000:8.2f} ({t['median_s'] * 1000:.2f})")
+    old, new = times["hulls, np.unique (former)"], times["hulls, unique_points"]
+    saved = (old["min_s"] - new["min_s"]) * 1000
+    print(f"  hulls {old['min_s'] / new['min_s']:.2f}x faster ({saved:.1f} ms a scan), "
+          f"identical hulls: {same}")  # fmt: skip
+
+
+if __name__ == "__main__":
+    main()
