@@ -9,7 +9,8 @@
 # docs/benchmarks/realtime_2026-12-22_amd-epyc.json), so nothing else was cut.
 # Trained 5,400 steps (configs/results/realtime_long_cpu.yaml) it detects more and its decode
 # grows: 101.5 ms against the main model's 129.8 ms (docs/benchmarks/realtime_long_2026-12-22_
-# amd-epyc.json), and its mask AP50 is 8.8 below the main model's (docs/results.md).
+# amd-epyc.json; 98.1 ms after the hull dedupe, realtime_long_hull_...json), and its mask AP50
+# is 8.8 below the main model's (docs/results.md).
 #   cowin train --config configs/kitti_realtime.yaml --data synthetic --out runs/realtime
 #   python benchmarks/bench_realtime.py --row main=checkpoints/cowin_synthetic.pt \
 #       --row realtime=runs/realtime/last.pt
