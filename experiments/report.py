@@ -350,6 +350,11 @@ def _metric(folder: Path, name: str, key: str | None) -> float | None:
 LONG = ("long", "baseline_long")  # the 5,400-step rows: Co-Win and the baseline
 
 
+def verdict(value: float | None, goal: float) -> str:
+    """A target's verdict: ``value >= goal``, or "not measured" when a run is missing."""
+    return "not measured" if value is None else ("met" if value >= goal else "missed")
+
+
 def targets_table(folder: Path, longer: str = LONG[0], longer_baseline: str = LONG[1]) -> list[str]:
     """Issue 10's targets, each checked against the JSON files: for the main model and for the
     same model on the longer schedule (``val_LONGER.json``), whose AP70 margin is taken over the
@@ -359,9 +364,6 @@ def targets_table(folder: Path, longer: str = LONG[0], longer_baseline: str = LO
 
     def margin(cowin: str, baseline: str) -> float | None:
         return None if None in (ap70[cowin], ap70[baseline]) else ap70[cowin] - ap70[baseline]
-
-    def verdict(value: float | None, goal: float) -> str:
-        return "not measured" if value is None else ("met" if value >= goal else "missed")
 
     def long_verdict(value: float | None, missing: str) -> str:
         return f"not measured (no {missing} at 5,400 steps)" if value is None else verdict(value, 5)
@@ -399,14 +401,16 @@ def realtime_table(folder: Path, pairs: tuple[tuple[str, ...], ...] = REALTIME_P
         "|---" * 9 + "|",
     ]
     for steps, main, fast in pairs:
-        ap50 = {n: _metric(folder, n, "mask_ap50") for n in (main, fast)}
-        gap = None if None in ap50.values() else ap50[fast] - ap50[main]
-        verdict = "not measured" if gap is None else ("met" if gap >= -3.0 else "missed")
+        results = [_load(folder, f"val_{n}") for n in (main, fast)]  # each file read once
+        (main50, fast50), (main70, fast70), (main_done, fast_done) = (
+            [_val_value(result, key) for result in results]
+            for key in ("mask_ap50", "mask_ap70", None)
+        )
+        gap = None if None in (main50, fast50) else fast50 - main50
         lines.append(
-            f"| {steps} steps | {_num(ap50[main])} | {_num(ap50[fast])} | {_num(gap)} "
-            f"| {verdict} | {_num(_metric(folder, main, 'mask_ap70'))} "
-            f"| {_num(_metric(folder, fast, 'mask_ap70'))} "
-            f"| {_num(_metric(folder, main, None), 3)} | {_num(_metric(folder, fast, None), 3)} |"
+            f"| {steps} steps | {_num(main50)} | {_num(fast50)} | {_num(gap)} "
+            f"| {verdict(gap, -3.0)} | {_num(main70)} | {_num(fast70)} "
+            f"| {_num(main_done, 3)} | {_num(fast_done, 3)} |"
         )
     return lines
 
