@@ -267,6 +267,67 @@ def test_convex_hull_is_ccw_and_handles_degenerate_sets() -> None:
     assert len(convex_hull(np.array([[1.0, 1.0]]))) == 1
 
 
+def _same_cycle(a: np.ndarray, b: np.ndarray) -> bool:
+    return len(a) == len(b) and any(np.array_equal(np.roll(a, k, axis=0), b) for k in range(len(a)))
+
+
+def test_lattice_hull_is_qhulls_hull(rng) -> None:
+    """The exact integer hull has Qhull's vertices in Qhull's (counter-clockwise) order, on
+    small lattices full of collinear and repeated points, and the same degenerate answers."""
+    from cowin.geometry import lattice_hull
+
+    for n in (1, 2, 3, 5, 12, 40, 200):
+        for _ in range(20):
+            points = rng.integers(-4, 5, size=(n, 2))
+            got = lattice_hull(points)
+            want = convex_hull(points.astype(np.float64))
+            if len(want) >= 3:
+                assert _same_cycle(got.astype(np.float64), want)
+                assert polygon_area(got.astype(np.float64)) > 0
+            else:  # a point, or the two extremes of a collinear set
+                assert {tuple(p) for p in got} == {tuple(p) for p in want.astype(np.int64)}
+    assert lattice_hull(np.array([[0, 0], [1, 1], [2, 2], [3, 3]])).tolist() == [[0, 0], [3, 3]]
+
+
+def test_hulls_min_area_rects_least_area_and_covering(rng) -> None:
+    """Batched calipers: each rectangle covers its hull and has the least area over the hull's
+    edge directions (a brute force, one hull at a time)."""
+    from cowin.geometry import hulls_min_area_rects
+
+    hulls = [convex_hull(rng.normal(0.0, 2.0, (n, 2))) for n in (1, 2, 3, 4, 9, 30, 30, 100)]
+    rects = hulls_min_area_rects(hulls)
+    for hull, rect in zip(hulls, rects, strict=True):
+        edges = np.roll(hull, -1, axis=0) - hull
+        areas = []
+        for angle in np.arctan2(edges[:, 1], edges[:, 0]):
+            axes = np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
+            extent = np.ptp(hull @ axes.T, axis=0)
+            areas.append(extent[0] * extent[1])
+        assert rect[2] * rect[3] == pytest.approx(min(areas), abs=1e-9)
+        assert rect[2] >= rect[3] and -np.pi / 2 <= rect[4] < np.pi / 2
+        cos, sin = np.cos(rect[4]), np.sin(rect[4])
+        local = (hull - rect[:2]) @ np.array([[cos, -sin], [sin, cos]])
+        assert (np.abs(local) <= rect[2:4] / 2 + 1e-9).all()
+    assert hulls_min_area_rects([]).shape == (0, 5)
+
+
+def test_min_area_rect_ties_do_not_follow_float_noise(rng) -> None:
+    """Lattice hulls often fit several rectangles of one area; which one is chosen must not hang
+    on the rounding of where the hull lies or where its vertex list starts."""
+    from cowin.geometry import hulls_min_area_rects, lattice_hull
+
+    cell = 0.4
+    for _ in range(200):
+        hull = lattice_hull(rng.integers(0, 6, size=(int(rng.integers(3, 9)), 2))) * cell
+        if len(hull) < 3:
+            continue
+        shift = rng.integers(-200, 200, size=2) * cell
+        moved = np.roll(hull + shift, int(rng.integers(len(hull))), axis=0)
+        here, there = hulls_min_area_rects([hull, moved])
+        assert there[:2] - shift == pytest.approx(here[:2], abs=1e-9)
+        assert there[2:] == pytest.approx(here[2:], abs=1e-9)
+
+
 def test_min_area_rect_recovers_a_rotated_rectangle(rng: np.random.Generator) -> None:
     for box in random_bev_boxes(rng, 10):
         corners = bev_corners(box[None])[0]

@@ -9,7 +9,7 @@ import torch
 from cowin.eval.prediction_files import read_frame, write_frame
 from cowin.geometry import BevGrid, bev_corners, polygon_area, rasterize_polygon
 from cowin.inference import postprocess
-from cowin.inference.postprocess import mask_nms
+from cowin.inference.postprocess import EIGHT_NEIGHBOURS, MaskCrop, mask_crops, mask_nms
 
 GRID = BevGrid(x_range=(0.0, 20.0), y_range=(-10.0, 10.0), cell_size=0.2)
 BIG = 10.0  # a logit whose sigmoid/softmax is ~1
@@ -48,19 +48,43 @@ def test_nms_removes_duplicate_and_keeps_neighbour():
     assert np.array_equal(detections.masks[1], masks[2])
 
 
+def _crop(mask: np.ndarray) -> MaskCrop:
+    """``mask`` (Y, X) on its bounding crop, as `mask_crops` gives it."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    cut = mask[rows[0] : rows[-1] + 1, cols[0] : cols[-1] + 1]
+    return MaskCrop(int(rows[0]), int(cols[0]), cut, cut.astype(np.float32))
+
+
 def test_mask_nms_against_brute_force(rng):
-    masks = torch.from_numpy(rng.random((12, 6, 6)) < 0.5)
-    scores = torch.from_numpy(rng.random(12)).float()
-    kept = mask_nms(masks, scores, 0.3).tolist()
+    masks = rng.random((12, 6, 6)) < 0.5
+    masks[3] = False
+    masks[3, 4:, 1:3] = True  # a small mask in a corner: its crop's offsets matter
+    scores = rng.random(12).astype(np.float32)
+    kept = mask_nms([_crop(m) for m in masks], scores, 0.3, (6, 6)).tolist()
     expected = []
-    for i in np.argsort(-scores.numpy(), kind="stable"):
-        a = masks[i].numpy()
-        ious = [
-            (a & masks[j].numpy()).sum() / max((a | masks[j].numpy()).sum(), 1) for j in expected
-        ]
+    for i in np.argsort(-scores, kind="stable"):
+        ious = [(masks[i] & masks[j]).sum() / max((masks[i] | masks[j]).sum(), 1) for j in expected]
         if all(iou <= 0.3 for iou in ious):
             expected.append(int(i))
     assert kept == expected
+
+
+def test_mask_crops_equal_the_dense_threshold(rng):
+    # Logits crowded around each threshold's logit: the crop, found on the logits with a slack,
+    # must hold every cell whose float32 sigmoid clears the threshold (and only those).
+    for threshold in (0.3, 0.5, 0.77):
+        centre = math.log(threshold / (1 - threshold))
+        logits = torch.full((5, *GRID.shape), -BIG)
+        logits[:, 20:40, 30:60] = centre + torch.from_numpy(
+            rng.normal(0.0, 1e-6, (5, 20, 30)).astype(np.float32)
+        )
+        logits[4] = -BIG  # an empty mask is None
+        crops = mask_crops(logits, threshold, "all")
+        assert crops[4] is None
+        for d in range(4):
+            pasted = np.zeros(GRID.shape, dtype=bool)
+            crops[d].paste(pasted)
+            assert np.array_equal(pasted, (logits[d].sigmoid() > threshold).numpy())
 
 
 def test_score_threshold_and_no_object():
@@ -178,21 +202,22 @@ def test_cuda_matches_cpu():
 
 
 def test_largest_components_match_labelling_the_whole_grid(rng):
-    # Labelling runs on each mask's bounding crop; on the whole grid it must pick the same piece.
+    # Labelling runs on each mask's crop; on the whole grid it must pick the same piece.
     from scipy import ndimage
 
-    from cowin.inference.postprocess import EIGHT_NEIGHBOURS, largest_components
-
-    probs = torch.from_numpy(rng.uniform(0, 1, (6, *GRID.shape)).astype(np.float32))
-    masks = probs > 0.93  # scattered cells: many pieces per mask, spanning most of the grid
-    masks[4] = False  # an empty mask stays empty
-    masks[5] = False
-    masks[5, 20:24, 30:33] = True  # a single piece away from the border
-    found = largest_components(masks, probs)
-    for d in range(len(masks)):
-        regions, count = ndimage.label(masks[d].numpy(), structure=EIGHT_NEIGHBOURS)
+    probs = rng.uniform(0, 1, (6, *GRID.shape)).astype(np.float32)
+    probs[4] = 0.0  # an empty mask stays empty
+    probs[5] = 0.0
+    probs[5, 20:24, 30:33] = 0.99  # a single piece away from the border
+    logits = torch.logit(torch.from_numpy(probs).double()).float()
+    crops = mask_crops(logits, 0.93, "largest")  # scattered cells: many pieces per mask
+    for d, crop in enumerate(crops):
+        sure = (logits[d].sigmoid() > 0.93).numpy()
+        regions, count = ndimage.label(sure, structure=EIGHT_NEIGHBOURS)
         if count == 0:
-            assert not found[d].any()
+            assert crop is None
             continue
-        mass = ndimage.sum_labels(probs[d].numpy(), regions, index=np.arange(1, count + 1))
-        assert np.array_equal(found[d].numpy(), regions == 1 + int(np.argmax(mass)))
+        found = np.zeros(GRID.shape, dtype=bool)
+        crop.paste(found)
+        mass = ndimage.sum_labels(logits[d].sigmoid().numpy(), regions, np.arange(1, count + 1))
+        assert np.array_equal(found, regions == 1 + int(np.argmax(mass)))

@@ -34,7 +34,7 @@ def boxes_with_heights(
     boxes[:, [0, 1, 3, 4, 6]] = bev_boxes
     low, high = z_range
     boxes[:, 2], boxes[:, 5] = 0.5 * (low + high), high - low  # a column over the whole ROI
-    xyz = np.asarray(points[:, :3], dtype=np.float64)
+    xyz = points[:, :3]  # float32 as read: the inside test promotes each difference to float64
     bottoms = np.full(count, DEFAULT_BOTTOM)
     tops = np.full(count, DEFAULT_BOTTOM + DEFAULT_HEIGHT)
     for d, indices in enumerate(point_indices_in_boxes(xyz, boxes)):

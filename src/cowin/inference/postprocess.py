@@ -11,8 +11,8 @@ cannot occupy the same ground); each kept mask gets an oriented box and a footpr
   always applied to the class probability, as the paper writes it. On held-out synthetic scenes of
   an under-trained model (docs/results.md), the class probabilities of nearly all kept queries sit
   at 0.95-0.97 and do not rank them; the mask term does.
-* Box ``(x, y, length, width, heading)``: `cowin.geometry.mask_min_area_rect` of the mask's cell
-  corners, length along the longer side. The rectangle fixes the heading only up to 180 degrees; we
+* Box ``(x, y, length, width, heading)``: the minimum-area rectangle of the mask's cell corners
+  (`cowin.geometry.hulls_min_area_rects` of their hull), length along the longer side. The rectangle fixes the heading only up to 180 degrees; we
   point it towards the half of the box holding the mask's centre of mass when that centroid lies
   more than ``heading_margin`` x length from the box centre (a partly seen or tapered mask), and
   otherwise keep the direction with a non-negative x component (towards +x, the forward direction
@@ -32,8 +32,13 @@ output), `postprocess_embeddings` forms only their D mask products from the deco
 (inference's path: D is a few of the Q = 100). Both share `_detections`, so they agree as far as
 the mask logits do (`cowin.decoder.heads.kept_mask_logits`).
 
-Thresholding, NMS's IoU matrix (a matrix product of the flattened masks) and the score reductions
-run on the logits' device; only the kept masks go to the CPU for the geometry.
+The D masks' logits go to the CPU once, and everything after runs on each mask's crop, the rows
+and columns its cells span (a vehicle is a few dozen of the grid's tens of thousands of cells):
+the sigmoid, the threshold and the components (`mask_crops`), the NMS IoU as a sparse product of
+the crops' cells (`crop_iou`), the hull on the lattice of cell corners in integers and the boxes
+in one vectorised pass (`_geometry`). A trained model's 39 detections on a 120k-point KITTI scan
+took 42 ms this way before and 18 ms after, with the same detections (issue 11; the benchmark in
+README "Benchmarks").
 """
 
 import math
@@ -43,17 +48,18 @@ from typing import Literal
 import numpy as np
 import torch
 from jaxtyping import Bool, Float, Int
-from scipy import ndimage
+from scipy import ndimage, sparse
 from torch import Tensor
 
 from cowin.decoder.heads import kept_mask_logits
 from cowin.eval.prediction_files import FrameRecord
-from cowin.geometry import BevGrid, bev_corners, cell_corners, convex_hull, hull_min_area_rect
+from cowin.geometry import BevGrid, bev_corners, hulls_min_area_rects, lattice_hull
 from cowin.structures import Predictions
 
 Footprint = Literal["hull", "box"]
 Components = Literal["all", "largest"]
 EIGHT_NEIGHBOURS = np.ones((3, 3), dtype=bool)  # a rotated vehicle's cells touch at corners
+LOGIT_SLACK = 1e-3  # `mask_crops`: far above the sigmoid's rounding, far below any logit scale
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -113,64 +119,142 @@ def heading_towards(
     return (yaw + math.pi) % (2 * math.pi) - math.pi
 
 
-def mask_nms(
-    masks: Bool[Tensor, "D Y X"], scores: Float[Tensor, " D"], iou_threshold: float
-) -> Int[Tensor, " _"]:
-    """Indices of the masks kept by greedy NMS on mask IoU, in decreasing score order."""
-    order = torch.argsort(scores, descending=True, stable=True)
-    flat = masks[order].flatten(1).to(torch.float32)  # (D, Y*X)
-    inter = flat @ flat.T  # (D, D) shared cells
-    area = flat.sum(dim=1)
-    iou = (inter / (area[:, None] + area[None, :] - inter).clamp(min=1.0)).cpu()
-    suppressed = torch.zeros(len(order), dtype=torch.bool)
+def greedy_nms(
+    iou: Float[np.ndarray, "D D"], scores: Float[np.ndarray, " D"], iou_threshold: float
+) -> Int[np.ndarray, " _"]:
+    """Indices kept by greedy NMS given the pairwise IoU, in decreasing score order."""
+    order = np.argsort(-scores, kind="stable")
+    suppressed = np.zeros(len(order), dtype=bool)
     kept = []
-    for i in range(len(order)):  # over detections, never over cells
+    for i in order:  # over detections, never over cells
         if suppressed[i]:
             continue
         kept.append(i)
         suppressed |= iou[i] > iou_threshold
-    return order[torch.tensor(kept, dtype=torch.long, device=order.device)]
+    return np.asarray(kept, dtype=np.int64)
 
 
-def bounding_slices(mask: Bool[np.ndarray, "Y X"]) -> tuple[slice, slice] | None:
-    """The rows and columns spanned by a mask's cells (``None`` when it is empty): components
-    are labelled on this crop, a vehicle's few cells instead of the whole grid."""
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    if len(rows) == 0:
-        return None
-    return slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1)
+@dataclass(frozen=True)
+class MaskCrop:
+    """One query's binary mask and mask probabilities on a crop of the grid that holds all of
+    its cells: a vehicle spans a few dozen of the grid's tens of thousands of cells."""
+
+    row0: int
+    col0: int
+    mask: Bool[np.ndarray, "h w"]
+    probs: Float[np.ndarray, "h w"]
+
+    def cells(self) -> tuple[Int[np.ndarray, " C"], Int[np.ndarray, " C"]]:
+        """The grid rows and columns of the mask's cells."""
+        rows, cols = np.nonzero(self.mask)
+        return rows + self.row0, cols + self.col0
+
+    def row_ends(
+        self,
+    ) -> tuple[Int[np.ndarray, " R"], Int[np.ndarray, " R"], Int[np.ndarray, " R"]]:
+        """Each grid row the mask touches, with the first and the last column it covers there."""
+        inside = np.flatnonzero(self.mask.any(axis=1))
+        rows = self.mask[inside]
+        first = rows.argmax(axis=1)
+        last = rows.shape[1] - 1 - rows[:, ::-1].argmax(axis=1)
+        return inside + self.row0, first + self.col0, last + self.col0
+
+    def paste(self, out: Bool[np.ndarray, "Y X"]) -> None:
+        """Writes the mask into the whole grid ``out``."""
+        height, width = self.mask.shape
+        out[self.row0 : self.row0 + height, self.col0 : self.col0 + width] = self.mask
 
 
-def largest_components(
-    masks: Bool[Tensor, "D Y X"], mask_probs: Float[Tensor, "D Y X"]
-) -> Bool[Tensor, "D Y X"]:
-    """Each mask reduced to its 8-connected component of largest probability mass."""
-    out = np.zeros(masks.shape, dtype=bool)
-    masks_np, probs_np = masks.cpu().numpy(), mask_probs.float().cpu().numpy()
-    for d, (mask, probs) in enumerate(zip(masks_np, probs_np, strict=True)):
-        crop = bounding_slices(mask)
-        if crop is None:
+def _logit(probability: float) -> float:
+    return float(torch.logit(torch.tensor(probability, dtype=torch.float64)))
+
+
+def mask_crops(
+    mask_logits: Float[Tensor, "D Y X"], mask_threshold: float, components: Components
+) -> list[MaskCrop | None]:
+    """Each mask ``sigmoid(logits) > mask_threshold`` on its crop (``None`` when empty), reduced
+    to its heaviest 8-connected piece with ``components="largest"``.
+
+    The crop is found on the logits (one comparison over the grid, no sigmoid): every cell within
+    ``LOGIT_SLACK`` of the threshold's logit is inside it, so no rounding of the sigmoid can put
+    a mask cell outside; the sigmoid and the exact threshold then run on the crop alone.
+    """
+    logits = mask_logits.detach().float().cpu()  # (D, Y, X): the geometry runs on the CPU
+    near = (logits > _logit(mask_threshold) - LOGIT_SLACK).numpy()  # a superset of the masks
+    rows_near, cols_near = near.any(axis=2), near.any(axis=1)  # (D, Y), (D, X); numpy's is 3x
+    crops: list[MaskCrop | None] = []
+    for d in range(len(logits)):
+        rows, cols = np.flatnonzero(rows_near[d]), np.flatnonzero(cols_near[d])
+        if len(rows) == 0:
+            crops.append(None)
             continue
-        regions, count = ndimage.label(mask[crop], structure=EIGHT_NEIGHBOURS)
-        mass = ndimage.sum_labels(probs[crop], regions, index=np.arange(1, count + 1))
-        out[d][crop] = regions == 1 + int(np.argmax(mass))
-    return torch.from_numpy(out).to(masks.device)
+        row0, col0 = int(rows[0]), int(cols[0])
+        probs = logits[d, row0 : rows[-1] + 1, col0 : cols[-1] + 1].sigmoid().numpy()
+        mask = probs > mask_threshold
+        if components == "largest":  # before the score and NMS (module docstring)
+            mask = largest_component(mask, probs)
+        crops.append(MaskCrop(row0, col0, mask, probs) if mask.any() else None)
+    return crops
+
+
+def largest_component(
+    mask: Bool[np.ndarray, "h w"], probs: Float[np.ndarray, "h w"]
+) -> Bool[np.ndarray, "h w"]:
+    """``mask`` reduced to its 8-connected component of largest probability mass."""
+    regions, count = ndimage.label(mask, structure=EIGHT_NEIGHBOURS)
+    if count <= 1:
+        return mask
+    mass = np.bincount(regions.ravel(), weights=probs.ravel(), minlength=count + 1)[1:]
+    return regions == 1 + int(np.argmax(mass))
+
+
+def crop_iou(crops: list[MaskCrop], shape: tuple[int, int]) -> Float[np.ndarray, "D D"]:
+    """Pairwise mask IoU of crops on a grid of ``shape``: the shared cells are a sparse product
+    (D masks of a few dozen cells each), not one over D x Y x X dense cells."""
+    nx = shape[1]
+    flat = [rows * nx + cols for rows, cols in (crop.cells() for crop in crops)]
+    owner = np.repeat(np.arange(len(crops)), [len(cells) for cells in flat])
+    cells = np.concatenate(flat) if flat else np.zeros(0, dtype=np.int64)
+    incidence = sparse.csr_matrix(
+        (np.ones(len(cells), dtype=np.int64), (owner, cells)), shape=(len(crops), shape[0] * nx)
+    )
+    inter = (incidence @ incidence.T).toarray().astype(np.float64)  # (D, D) shared cells
+    area = np.diag(inter)
+    return inter / np.maximum(area[:, None] + area[None, :] - inter, 1.0)
+
+
+def mask_nms(
+    crops: list[MaskCrop],
+    scores: Float[np.ndarray, " D"],
+    iou_threshold: float,
+    shape: tuple[int, int],
+) -> Int[np.ndarray, " _"]:
+    """Indices of the masks kept by greedy NMS on mask IoU, in decreasing score order."""
+    return greedy_nms(crop_iou(crops, shape), scores, iou_threshold)
 
 
 def _geometry(
-    grid: BevGrid, masks: np.ndarray, footprint: Footprint, margin: float
+    grid: BevGrid, crops: list[MaskCrop], footprint: Footprint, margin: float
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Each mask's box and footprint; its cells are listed once and their hull computed once
-    (the hull is the footprint and the rectangle's input alike)."""
-    boxes, polygons = np.zeros((len(masks), 5)), []
-    for d, mask in enumerate(masks):
-        rows, cols = np.nonzero(mask)
-        hull = convex_hull(cell_corners(grid, rows, cols))
-        box = hull_min_area_rect(hull)
-        centroid = grid.centre_of(np.stack([rows, cols], axis=1)).mean(axis=0)
+    """Each mask's box and footprint; the hull is the footprint and the rectangle's input alike.
+
+    The hull of a mask's cells is the hull of the outer corners of each row's first and last cell
+    (every other corner in the row lies between those), found on the lattice of cell corners in
+    integers (`lattice_hull`) and then put in metres: one float per lattice corner."""
+    origin = np.array([grid.x_range[0], grid.y_range[0]])
+    hulls, centroids = [], np.zeros((len(crops), 2))
+    for d, crop in enumerate(crops):
+        rows, first, last = crop.row_ends()
+        corners_x = np.concatenate([first, first, last + 1, last + 1])
+        corners_y = np.concatenate([rows, rows + 1, rows, rows + 1])
+        hulls.append(
+            origin + lattice_hull(np.stack([corners_x, corners_y], axis=1)) * grid.cell_size
+        )
+        centroids[d] = grid.centre_of(np.stack(crop.cells(), axis=1)).mean(axis=0)
+    boxes = hulls_min_area_rects(hulls)  # (D, 5)
+    for box, centroid in zip(boxes, centroids, strict=True):
         box[4] = heading_towards(centroid, box, margin)
-        boxes[d] = box
-        polygons.append(bev_corners(box[None])[0] if footprint == "box" else hull)
+    polygons = list(bev_corners(boxes)) if footprint == "box" else hulls
     return boxes, polygons
 
 
@@ -196,24 +280,22 @@ def _detections(
     knobs: PostprocessConfig,
 ) -> Detections:
     """The detections among the ``kept`` queries, given the mask logits of those queries only."""
-    mask_probs = mask_logits.float().sigmoid()
-    masks = mask_probs > knobs.mask_threshold
-    if knobs.components == "largest":  # before the score and NMS (module docstring)
-        masks = largest_components(masks, mask_probs)
-    flat = masks.flatten(1).to(torch.float32)  # (D, Y*X): float sums are ~3x faster than bool
-    cells = flat.sum(dim=1)
-    scores = class_scores[kept]
-    if knobs.mask_score:
-        inside = (mask_probs.flatten(1) * flat).sum(dim=1) / cells.clamp(min=1)
-        scores = scores * inside
-    index = torch.nonzero(cells > 0).flatten()  # an empty mask has no footprint
-    index = index[mask_nms(masks[index], scores[index], knobs.nms_iou)]
-    masks_np = masks[index].cpu().numpy()
-    boxes, polygons = _geometry(grid, masks_np, knobs.footprint, knobs.heading_margin)
+    crops = mask_crops(mask_logits, knobs.mask_threshold, knobs.components)
+    index = np.asarray([d for d, crop in enumerate(crops) if crop is not None], dtype=np.int64)
+    found = [crops[d] for d in index]  # an empty mask has no footprint
+    scores = class_scores[kept].float().cpu().numpy()[index]
+    if knobs.mask_score:  # the mean mask probability inside the binary mask
+        scores = scores * np.asarray([crop.probs[crop.mask].mean() for crop in found], np.float32)
+    order = mask_nms(found, scores, knobs.nms_iou, grid.shape)
+    found = [found[i] for i in order]
+    masks = np.zeros((len(found), *grid.shape), dtype=bool)
+    for mask, crop in zip(masks, found, strict=True):
+        crop.paste(mask)
+    boxes, polygons = _geometry(grid, found, knobs.footprint, knobs.heading_margin)
     return Detections(
-        labels=labels[kept][index].cpu().numpy().astype(np.int64),
-        scores=scores[index].cpu().numpy().astype(np.float64),
-        masks=masks_np,
+        labels=labels[kept].cpu().numpy().astype(np.int64)[index[order]],
+        scores=scores[order].astype(np.float64),
+        masks=masks,
         boxes=boxes,
         polygons=polygons,
     )
