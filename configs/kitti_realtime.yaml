@@ -10,7 +10,9 @@
 # Trained 5,400 steps (configs/results/realtime_long_cpu.yaml) it detects more and its decode
 # grows: 101.5 ms against the main model's 129.8 ms (docs/benchmarks/realtime_long_2026-12-22_
 # amd-epyc.json; 98.1 ms after the hull dedupe, realtime_long_hull_...json), and its mask AP50
-# is 8.8 below the main model's (docs/results.md).
+# is 8.8 below the main model's (docs/results.md). After the crop post-processing it takes
+# 80.3 ms and the main model 94.1 ms (realtime_long_crops_...json): the main config itself now
+# reaches 10 Hz on these 2 cores in fp32, so this config trades 8.8 AP50 for 15 % more speed.
 #   cowin train --config configs/kitti_realtime.yaml --data synthetic --out runs/realtime
 #   python benchmarks/bench_realtime.py --row main=checkpoints/cowin_synthetic.pt \
 #       --row realtime=runs/realtime/last.pt

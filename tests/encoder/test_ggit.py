@@ -127,3 +127,15 @@ def test_batched_descriptors_equal_each_sample_alone(rng: np.random.Generator) -
                                     iterations=3, threshold=0.2)[0]  # fmt: skip
         torch.testing.assert_close(plane[b], expected, atol=1e-6, rtol=1e-5)
     assert torch.equal(stats[1], torch.zeros(21))
+
+
+def test_extremes_of_one_sample_are_numpys_exactly(rng: np.random.Generator) -> None:
+    from cowin.encoder.ggit import per_sample_extremes
+
+    values = torch.from_numpy(rng.normal(0.0, 5.0, (1000, 5)).astype(np.float32))
+    low, high = per_sample_extremes(values, torch.zeros(1000, dtype=torch.int64), 1)
+    assert low.shape == high.shape == (1, 5)
+    assert np.array_equal(low[0].numpy(), values.numpy().min(axis=0))
+    assert np.array_equal(high[0].numpy(), values.numpy().max(axis=0))
+    low, high = per_sample_extremes(values[:0], torch.zeros(0, dtype=torch.int64), 1)
+    assert torch.equal(low, torch.zeros(1, 5)) and torch.equal(high, torch.zeros(1, 5))

@@ -122,3 +122,14 @@ def test_predict_forms_masks_of_kept_queries_as_the_dense_path(
         assert all(len(found) == 0 for found in kept)
     if threshold == "0.0":
         assert len(kept[0]) > 0
+
+
+def test_as_points_drops_only_rows_with_a_non_finite_value() -> None:
+    from cowin.inference.api import as_points
+
+    points = _scan(3, count=10).astype(np.float64)
+    assert np.array_equal(as_points(points), points.astype(np.float32))  # finite: all of them
+    points[2, 0], points[5, 3], points[7, 2] = np.nan, np.inf, -np.inf
+    kept = as_points(points)
+    assert kept.dtype == np.float32
+    assert np.array_equal(kept, points[[0, 1, 3, 4, 6, 8, 9]].astype(np.float32))

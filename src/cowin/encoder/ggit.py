@@ -42,14 +42,24 @@ def per_sample_sum(
     return values.new_zeros(batch_size, values.shape[1]).index_add_(0, batch_index, values)
 
 
+def per_point(
+    values: Float[Tensor, "B F"], batch_index: Int[Tensor, " N"], batch_size: int
+) -> Float[Tensor, "_N F"]:
+    """Each point's row of its sample's ``values``: for one sample, the row itself, broadcast
+    instead of gathered N times (the same numbers)."""
+    return values if batch_size == 1 else values[batch_index]
+
+
 def per_sample_extremes(
     values: Float[Tensor, "N F"], batch_index: Int[Tensor, " N"], batch_size: int
 ) -> tuple[Float[Tensor, "B F"], Float[Tensor, "B F"]]:
     """Each sample's column-wise min and max of ``values`` (zeros for a sample with no row)."""
-    if batch_size == 1:  # as `per_sample_sum`; the appended row lets an empty scan reduce
-        wall = values.new_full((1, values.shape[1]), math.inf)
-        low = torch.cat([values, wall]).amin(dim=0, keepdim=True)
-        high = torch.cat([values, -wall]).amax(dim=0, keepdim=True)
+    if batch_size == 1:  # as `per_sample_sum`; the appended column lets an empty scan reduce
+        wall = values.new_full((values.shape[1], 1), math.inf)
+        # (F, N + 1), built contiguous: a reduction along memory is ~10x faster on a CPU than one
+        # across the rows of an (N, 5) tensor, and a min or max is exact in any order
+        low = torch.cat([values.T, wall], dim=1).amin(dim=1).unsqueeze(0)
+        high = torch.cat([values.T, -wall], dim=1).amax(dim=1).unsqueeze(0)
         empty = torch.isinf(low)
         return low.masked_fill(empty, 0.0), high.masked_fill(empty, 0.0)
     index = batch_index.unsqueeze(1).expand_as(values)
@@ -76,7 +86,7 @@ def global_statistics(
     count = torch.bincount(batch_index, minlength=batch_size).float()
     n = count.clamp_min(1.0).unsqueeze(1)
     mean = per_sample_sum(quantities, batch_index, batch_size) / n
-    deviation = (quantities - mean[batch_index]).square()
+    deviation = (quantities - per_point(mean, batch_index, batch_size)).square()
     std = (per_sample_sum(deviation, batch_index, batch_size) / n).sqrt()
     low_q, high_q = per_sample_extremes(quantities, batch_index, batch_size)
     return torch.cat([mean, std, low_q, high_q, torch.log1p(count).unsqueeze(1) / 10.0], dim=1)
@@ -154,7 +164,8 @@ def _solve_plane(
         rhs = per_sample_sum(rhs, batch_index, batch_size)
     ridge = 1e-6 * torch.eye(3, dtype=points.dtype, device=points.device)  # empty sample: theta 0
     theta = torch.linalg.solve(normal + ridge, rhs)
-    return theta, (points[:, 2] - (design * theta[batch_index]).sum(1)).abs()
+    fitted = (design * per_point(theta, batch_index, batch_size)).sum(1)
+    return theta, (points[:, 2] - fitted).abs()
 
 
 def fit_ground_plane(
@@ -179,7 +190,8 @@ def fit_ground_plane(
     total = torch.bincount(lowest_batch, minlength=batch_size).double()
     points = xyz.double()
     design = torch.cat([points[:, :2], torch.ones_like(points[:, :1])], dim=1)
-    near = ((points[:, 2] - (design * theta[batch_index]).sum(1)).abs() < threshold).double()
+    fitted = (design * per_point(theta, batch_index, batch_size)).sum(1)
+    near = ((points[:, 2] - fitted).abs() < threshold).double()
     refined, _ = _solve_plane(points, near, batch_index, batch_size)
     enough = per_sample_sum(near.unsqueeze(1), batch_index, batch_size).squeeze(1) >= 3
     theta = torch.where(enough.unsqueeze(1), refined, theta)

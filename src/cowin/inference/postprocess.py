@@ -12,12 +12,13 @@ cannot occupy the same ground); each kept mask gets an oriented box and a footpr
   an under-trained model (docs/results.md), the class probabilities of nearly all kept queries sit
   at 0.95-0.97 and do not rank them; the mask term does.
 * Box ``(x, y, length, width, heading)``: the minimum-area rectangle of the mask's cell corners
-  (`cowin.geometry.hulls_min_area_rects` of their hull), length along the longer side. The rectangle fixes the heading only up to 180 degrees; we
-  point it towards the half of the box holding the mask's centre of mass when that centroid lies
-  more than ``heading_margin`` x length from the box centre (a partly seen or tapered mask), and
-  otherwise keep the direction with a non-negative x component (towards +x, the forward direction
-  of most vehicles in a forward-looking ROI). A symmetric mask therefore keeps a 180-degree
-  ambiguity: AP is unaffected, Waymo's mAPH pays for it.
+  (`cowin.geometry.hulls_min_area_rects` of their hull), length along the longer side. The
+  rectangle fixes the heading only up to 180 degrees; we point it towards the half of the box
+  holding the mask's centre of mass when that centroid lies more than ``heading_margin`` x length
+  from the box centre (a partly seen or tapered mask), and otherwise keep the direction with a
+  non-negative x component (towards +x, the forward direction of most vehicles in a
+  forward-looking ROI). A symmetric mask therefore keeps a 180-degree ambiguity: AP is
+  unaffected, Waymo's mAPH pays for it.
 * Components (``components="largest"``, the default; our reading, not in the paper): a vehicle's
   footprint is one connected region, so a kept query's binary mask keeps only its 8-connected
   component of largest probability mass (before NMS and the score); an under-trained query often
@@ -36,9 +37,9 @@ The D masks' logits go to the CPU once, and everything after runs on each mask's
 and columns its cells span (a vehicle is a few dozen of the grid's tens of thousands of cells):
 the sigmoid, the threshold and the components (`mask_crops`), the NMS IoU as a sparse product of
 the crops' cells (`crop_iou`), the hull on the lattice of cell corners in integers and the boxes
-in one vectorised pass (`_geometry`). A trained model's 39 detections on a 120k-point KITTI scan
-took 42 ms this way before and 18 ms after, with the same detections (issue 11; the benchmark in
-README "Benchmarks").
+in one vectorised pass (`_geometry`). The shipped model's 39 detections on KITTI 000008 took
+36.5 ms on whole-grid masks and take 19.1 ms on crops, the same detections (issue 11,
+`benchmarks/bench_decode.py`).
 """
 
 import math
