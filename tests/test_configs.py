@@ -114,7 +114,11 @@ def test_the_synthetic_config_runs_a_forward():
 
 AUGMENT_ROWS = {"sim2real_cpu"}  # the same model, trained with more augmentation
 # a second-seed row and the row it repeats
-SEED_ROWS = {"cowin_seed1_cpu": "../kitti_cpu", "baseline_seed1_cpu": "baseline_cpu"}
+SEED_ROWS = {
+    "cowin_seed1_cpu": "../kitti_cpu",
+    "baseline_seed1_cpu": "baseline_cpu",
+    "cowin_long_seed1_cpu": "cowin_long_cpu",
+}
 # a longer-schedule row and the row it lengthens: more steps (and their cadence) and nothing else
 SCHEDULE_ROWS = {
     "cowin_long_cpu": "../kitti_cpu",
