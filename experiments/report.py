@@ -30,6 +30,11 @@ MODELS = (
     ("cowin_seed1", "Co-Win (full), seed 1", "configs/results/cowin_seed1_cpu.yaml"),
     ("long", "Co-Win (full), 3x schedule (5,400 steps)", "configs/results/cowin_long_cpu.yaml"),
     (
+        "long_seed1",
+        "Co-Win (full), 3x schedule (5,400 steps), seed 1",
+        "configs/results/cowin_long_seed1_cpu.yaml",
+    ),
+    (
         "baseline_long",
         "PointPillars + ResNet-50 (baseline), 3x schedule (5,400 steps)",
         "configs/results/baseline_long_cpu.yaml",
@@ -145,7 +150,7 @@ def val_table(folder: Path, models: tuple[str, ...] = ALL) -> list[str]:
     return lines
 
 
-SEED_PAIRS = (("baseline", "baseline_seed1"), ("cowin", "cowin_seed1"))
+SEED_PAIRS = (("baseline", "baseline_seed1"), ("cowin", "cowin_seed1"), ("long", "long_seed1"))
 SPREAD_METRICS = (
     ("mask AP", "mask_ap", 1),
     ("mask AP50", "mask_ap50", 1),

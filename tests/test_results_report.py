@@ -164,3 +164,15 @@ def test_realtime_accuracy_is_compared_on_one_schedule(report, tmp_path: Path) -
     assert long == "| 5,400 steps | 54.5 | 52.0 | -2.5 | met | 20.0 | 19.0 | 0.625 | 0.600 |"
     (tmp_path / "val_realtime_long.json").unlink()
     assert "| n/a | not measured |" in report.realtime_table(tmp_path)[3]
+
+
+def test_seed_table_pairs_each_row_with_its_repeat(report, tmp_path: Path) -> None:
+    (tmp_path / "val_long.json").write_text(json.dumps(_val(54.5, 20.0, 0.625)))
+    lines = report.seed_table(tmp_path)
+    long = report.LABELS["long"]
+    assert f"| {long} | mask AP50 | 54.5 | not run | n/a |" in lines  # the repeat has no file yet
+    (tmp_path / "val_long_seed1.json").write_text(json.dumps(_val(50.0, 18.5, 0.6)))
+    lines = report.seed_table(tmp_path)
+    assert f"| {long} | mask AP50 | 54.5 | 50.0 | -4.5 |" in lines
+    assert f"| {long} | footprint IoU, >= 30 % visible | 0.625 | 0.600 | -0.025 |" in lines
+    assert len(lines) == 2 + len(report.SEED_PAIRS) * len(report.SPREAD_METRICS)
