@@ -1,14 +1,17 @@
 """The hulls of a scan's detected masks: `convex_hull`'s row dedupe against `np.unique` (issue 11).
 
-Every detection's footprint and box come from the convex hull of its cells' corners
-(`cowin.inference.postprocess._geometry`). Its dedupe was ``np.unique(points, axis=0)``, whose
-structured-dtype sort was most of the hull's time; `cowin.geometry.rect.unique_points` gives the
-same rows in the same order from a lexsort. The baseline is the former hull (``np.unique``, then
-the same Qhull call), defined here; both take turns in one process (bench_backbone's
-`timed_interleaved`) over the masks the shipped checkpoint detects on one real-sized scan (KITTI
-``000008.bin`` when the genuine samples are present, else bench_model's ring pattern), and the
-decode of that scan (`Predictor.decode_sample`) is timed beside them. It prints the ratio and
-checks that both give the same hulls. The machine line comes first.
+Every detection's footprint and box came from the convex hull of its cells' corners
+(`cowin.inference.postprocess._geometry`), until the post-processing moved to an exact hull on the
+lattice of cell corners (`cowin.geometry.lattice_hull`, benchmarks/bench_decode.py); `convex_hull`
+still serves `min_area_rect` and the SemanticKITTI loader. Its dedupe was
+``np.unique(points, axis=0)``, whose structured-dtype sort was most of the hull's time;
+`cowin.geometry.rect.unique_points` gives the same rows in the same order from a lexsort. The
+baseline is the former hull (``np.unique``, then the same Qhull call), defined here; both take
+turns in one process (bench_backbone's `timed_interleaved`) over the masks the shipped checkpoint
+detects on one real-sized scan (KITTI ``000008.bin`` when the genuine samples are present, else
+bench_model's ring pattern), and the decode of that scan (`Predictor.decode_sample`) is timed
+beside them. It prints the ratio and checks that both give the same hulls. The machine line comes
+first.
 
     python benchmarks/bench_hull.py [--threads 2] [--repeats 20] [--checkpoint PATH]
 """
