@@ -191,12 +191,11 @@ def main() -> None:
     for path in sorted(SCAN.parent.glob("*.bin")) or [None]:
         points = scan if path is None else read_bin_points(path)
         out = model.forward([points])
-        equal, tied = same_detections(
-            former_decode(model, out, points), model.decode_sample(out, 0, points)
-        )
+        now = model.decode_sample(out, 0, points)
+        equal, tied = same_detections(former_decode(model, out, points), now)
         same &= equal
         checked, ties = checked + 1, ties + tied
-        detections += len(model.decode_sample(out, 0, points).labels)
+        detections += len(now.labels)
     old, new = times["former (whole-grid masks)"], times["crops"]
     print(f"{name}: {len(found.labels)} detections; min (median) ms of {args.repeats} rounds")
     for label, t in times.items():
