@@ -451,6 +451,54 @@ def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[st
     return lines
 
 
+# The README's results table: rows that have run, in this order; written between the two markers
+# by `write_readme_table`, so the README cannot drift from the JSON files (a test compares them).
+README_ROWS = (
+    "baseline", "baseline_seed1", "afn", "spcn", "ggit", "cowin", "cowin_seed1",
+    "masked_attention", "no_cpe", "sim2real", "long", "long_seed1", "baseline_long",
+)  # fmt: skip
+README_BEGIN = "<!-- results table: written by `python experiments/results.py report` -->"
+README_END = "<!-- end of the results table -->"
+
+
+def readme_table(folder: Path, models: tuple[str, ...] = README_ROWS) -> list[str]:
+    """The README's summary: every scored row's headline metrics on synthetic val, KITTI result
+    files and the genuine SemanticKITTI scans; a row without its val file is left out."""
+    lines = [
+        "| row | mask AP | mask AP50 | mask AP70 | mIoU | KITTI BEV AP R40 moderate, 0.7 / 0.5 "
+        "| footprint IoU, vehicles >= 30 % visible | genuine SemanticKITTI mask AP50 |",
+        "|---" * 8 + "|",
+    ]
+    for name in models:
+        result = _load(folder, f"val_{name}")
+        if result is None:
+            continue
+        m = result["metrics"]
+        kitti, real = _load(folder, f"kitti_{name}"), _load(folder, f"real_{name}")
+        bev = "n/a" if kitti is None else " / ".join(
+            _num(kitti[f"overlap_{o}"]["bev"]["R40"][1], 2) for o in ("0.7", "0.5")
+        )  # fmt: skip
+        sk = "n/a" if real is None else _num(real["semantickitti_masks"]["overall"]["AP50"])
+        label = LABELS[name] + (" (`checkpoints/cowin_synthetic.pt`)" if name == SHIPPED else "")
+        lines.append(
+            f"| {label} | {_num(m['mask_ap'])} | {_num(m['mask_ap50'])} | {_num(m['mask_ap70'])} "
+            f"| {_num(m['miou'])} | {bev} | {_num(_val_value(result, None), 3)} | {sk} |"
+        )
+    return lines
+
+
+def write_readme_table(folder: Path, readme: Path) -> None:
+    """Replace the lines between the README's two markers with `readme_table`."""
+    text = readme.read_text()
+    start, end = text.find(README_BEGIN), text.find(README_END)
+    if start < 0 or end < start:
+        raise SystemExit(f"{readme}: the results-table markers are missing or out of order")
+    head = text[: start + len(README_BEGIN)]
+    table = "\n".join(readme_table(folder))  # blank lines around it: a table block of its own
+    readme.write_text(f"{head}\n\n{table}\n\n{text[end:]}")
+    print(f"wrote the results table of {readme}")
+
+
 def plot_curves(folder: Path, out: Path) -> bool:
     import matplotlib
 
