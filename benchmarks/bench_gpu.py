@@ -105,7 +105,7 @@ def model_forward(name: str, sizes: Sizes, device: torch.device, compiled: bool,
     return lambda: model(points).mask_logits
 
 
-def variants(names: list[str], sizes: Sizes, device: torch.device, compile_too: bool):
+def variants(names: list[str], device: torch.device, compile_too: bool):
     """The eager variants first, then the compiled ones (the costly, skippable part)."""
     from cowin.machine import native_bf16
 
@@ -226,7 +226,7 @@ def main() -> None:
     print(describe_line())
     print(f"scan: {source}; config {Path(sizes.config).name}; device {device}")
     built, skipped = [], []
-    for name, precision, compiled in variants(names, sizes, device, not args.no_compile):
+    for name, precision, compiled in variants(names, device, not args.no_compile):
         variant = Variant(name, precision, compiled, lambda: None)
         if time.perf_counter() - started > args.budget_s:
             skipped.append(variant.name)
