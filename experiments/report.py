@@ -390,8 +390,11 @@ def targets_table(folder: Path, longer: str = LONG[0], longer_baseline: str = LO
     ]
 
 
-# three models, each on 1,800 and 5,400 steps with one seed and lr schedule shape
-SCHEDULES = ("baseline", "baseline_long", "cowin", "long", "realtime", "realtime_long")
+# three models, each on 1,800 and 5,400 steps with one seed and lr schedule shape; and Co-Win's
+# 5,400 steps again with seed 1
+SCHEDULES = (
+    "baseline", "baseline_long", "cowin", "long", "long_seed1", "realtime", "realtime_long",
+)  # fmt: skip
 # (schedule, main model, real-time model): issue 11 item 4 compares them on one schedule
 REALTIME_PAIRS = (("1,800", "cowin", "realtime"), ("5,400", "long", "realtime_long"))
 
