@@ -364,7 +364,10 @@ def targets_table(folder: Path, longer: str = LONG[0], longer_baseline: str = LO
     """Issue 10's targets, each checked against the JSON files: for the main model and for the
     same model on the longer schedule (``val_LONGER.json``), whose AP70 margin is taken over the
     baseline on that same schedule (``val_LONGER_BASELINE.json``)."""
-    rows = ("cowin", "baseline", longer, longer_baseline)
+    # the seed-1 repeats: Co-Win's on each schedule, over the baseline's seed 1 at 1,800 steps and
+    # over the one baseline run at 5,400
+    repeats = ("cowin_seed1", "baseline_seed1", f"{longer}_seed1")
+    rows = ("cowin", "baseline", longer, longer_baseline, *repeats)
     ap70 = {name: _metric(folder, name, "mask_ap70") for name in rows}
 
     def margin(cowin: str, baseline: str) -> float | None:
@@ -375,6 +378,8 @@ def targets_table(folder: Path, longer: str = LONG[0], longer_baseline: str = LO
 
     ap50, completion = _metric(folder, "cowin", "mask_ap50"), _metric(folder, "cowin", None)
     short_margin, long_margin = margin("cowin", "baseline"), margin(longer, longer_baseline)
+    seed1_margin = margin("cowin_seed1", "baseline_seed1")
+    long_seed1_margin = margin(f"{longer}_seed1", longer_baseline)
     long_ap50, long_done = _metric(folder, longer, "mask_ap50"), _metric(folder, longer, None)
     missing = "baseline" if ap70[longer] is not None else "Co-Win run"
     return [
@@ -385,6 +390,9 @@ def targets_table(folder: Path, longer: str = LONG[0], longer_baseline: str = LO
         f"| Co-Win mask AP70 >= baseline + 5 (same schedule) | {_num(short_margin)} "
         f"| {verdict(short_margin, 5.0)} | {_num(long_margin)} "
         f"| {long_verdict(long_margin, missing)} |",
+        f"| the same, Co-Win's seed 1 (baseline: seed 1; one seed at 5,400 steps) "
+        f"| {_num(seed1_margin)} | {verdict(seed1_margin, 5.0)} | {_num(long_seed1_margin)} "
+        f"| {verdict(long_seed1_margin, 5.0)} |",
         f"| mean footprint IoU >= 0.8 for vehicles >= 30 % visible | {_num(completion, 3)} "
         f"| {verdict(completion, 0.8)} | {_num(long_done, 3)} | {verdict(long_done, 0.8)} |",
     ]

@@ -12,7 +12,7 @@ command lines, the numbers, the wall time and the machine; ``report`` then write
     python experiments/results.py waymo   NAME CHECKPOINT       # Waymo-layout val (issue 13)
     python experiments/results.py tune    NAME CHECKPOINT       # post-processing, seed-1 scenes
     python experiments/results.py ship    NAME RUN_DIR          # checkpoints/cowin_synthetic.pt
-    python experiments/results.py report                        # docs/results.md, plots, README table
+    python experiments/results.py report                        # results.md, plots, README table
 
 Synthetic val is scenes 0..199 of the reserved validation seed (``SYNTHETIC_VAL_SEED``), which no
 training run draws from; the same scenes are written in KITTI's layout by ``cowin generate`` for

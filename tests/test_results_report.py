@@ -86,6 +86,9 @@ def test_longer_schedule_margin_is_over_the_baseline_on_that_schedule(report, tm
     (tmp_path / "val_baseline_long.json").write_text(json.dumps(_val(40.0, 14.25, 0.5)))
     margin = next(line for line in report.targets_table(tmp_path) if "baseline + 5" in line)
     assert margin.endswith("| 1.0 | missed | 6.2 | met |")  # 20.5 - 14.25, not 20.5 - 5.0
+    (tmp_path / "val_long_seed1.json").write_text(json.dumps(_val(46.0, 17.5, 0.55)))
+    repeat = next(line for line in report.targets_table(tmp_path) if "seed 1" in line)
+    assert repeat.endswith("| n/a | not measured | 3.2 | missed |")  # 17.5 - 14.25
 
 
 def test_waymo_table_has_every_range_band(report, tmp_path: Path) -> None:
