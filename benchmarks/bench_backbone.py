@@ -19,16 +19,21 @@ import time
 import torch
 
 
-def timed_interleaved(forwards: dict, repeats: int) -> dict[str, dict[str, float]]:
+def timed_interleaved(
+    forwards: dict, repeats: int, synchronise=lambda: None
+) -> dict[str, dict[str, float]]:
     """Min and median seconds of each forward; the variants take turns, so a burst of load from
-    other processes hits all of them alike (the min is the most robust figure on a shared CPU)."""
+    other processes hits all of them alike (the min is the most robust figure on a shared CPU).
+    ``synchronise`` runs before and after each timed call: a GPU's queue (bench_gpu)."""
     for forward in forwards.values():
         forward()  # warm-up: allocator, oneDNN primitive caches
     times: dict[str, list[float]] = {name: [] for name in forwards}
     for _ in range(repeats):
         for name, forward in forwards.items():
+            synchronise()
             start = time.perf_counter()
             forward()
+            synchronise()
             times[name].append(time.perf_counter() - start)
     return {n: {"min_s": min(t), "median_s": statistics.median(t)} for n, t in times.items()}
 

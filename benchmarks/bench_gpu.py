@@ -7,8 +7,9 @@ each variant: eager fp32, eager bf16 autocast (where the device has native bf16)
 compiled (Co-Win and the baseline: `cowin.compiling`'s backbone, pixel decoder and decoder layers;
 Mask2Former: ``torch.compile`` of the whole model). Co-Win's forward forms its dense masks, as in
 compare_peers. Wall time with the device synchronised before and after each call; the variants
-take turns round by round (so load from other processes hits them alike); the min counts, the
-median is printed beside it; a compiled variant's first call (the compile) is timed apart.
+take turns round by round (bench_backbone's `timed_interleaved`, so load from other processes
+hits them alike); the min counts, the median is printed beside it; a compiled variant's first
+call (the compile) is timed apart.
 Then what a user waits for: ``cowin.load(checkpoint).predict(scan)`` (network on the device,
 post-processing on the host) with the shipped checkpoint, fp32 and bf16.
 
@@ -26,7 +27,6 @@ Target (issue 11): >= 20 Hz at the kitti config, i.e. Co-Win's best variant <= 5
 import argparse
 import json
 import os
-import statistics
 import sys
 import time
 from collections.abc import Callable
@@ -37,6 +37,7 @@ from pathlib import Path
 import torch
 
 # benchmarks/ is sys.path[0] when this file runs as a script
+from bench_backbone import timed_interleaved
 from bench_model import REPO, build, load_scan, ring_scan
 from compare_peers import FULL, SMALL, Sizes, baseline_overrides, build_mask2former
 
@@ -129,20 +130,14 @@ def transformers_note(names: list[str]) -> tuple[list[str], str | None]:
 
 
 def time_variants(built: list[Variant], device: torch.device, repeats: int) -> dict[str, dict]:
-    """Min and median of ``repeats`` rounds, the variants taking turns (each warmed up first)."""
+    """Min and median of ``repeats`` rounds, the variants taking turns (each warmed up twice)."""
     for variant in built:
-        for _ in range(2):
-            variant.forward()
-    times: dict[str, list[float]] = {v.name: [] for v in built}
-    for _ in range(repeats):
-        for variant in built:
-            times[variant.name].append(timed_call(variant.forward, device))
+        variant.forward()  # timed_interleaved warms each up once more
+    forwards = {v.name: v.forward for v in built}
+    times = timed_interleaved(forwards, repeats, partial(synchronise, device))
     return {
-        v.name: {
-            "model": v.model, "precision": v.precision, "compiled": v.compiled,
-            "min_s": min(times[v.name]), "median_s": statistics.median(times[v.name]),
-            "compile_s": v.compile_s,
-        }
+        v.name: {"model": v.model, "precision": v.precision, "compiled": v.compiled,
+                 **times[v.name], "compile_s": v.compile_s}
         for v in built
     }  # fmt: skip
 
@@ -152,17 +147,13 @@ def predict_rows(device: torch.device, repeats: int, checkpoint: Path, scan) -> 
     import cowin
     from cowin.machine import native_bf16
 
-    rows = {}
-    for precision in ["fp32", "bf16"] if native_bf16(device) else ["fp32"]:
-        predictor = cowin.load(checkpoint, device=device.type, precision=precision)
-        call = partial(predictor.predict, scan)
-        call()  # warm-up
-        seconds = [timed_call(call, device) for _ in range(repeats)]
-        rows[f"predict {precision}"] = {
-            "detections": len(predictor.predict(scan)),
-            "min_s": min(seconds), "median_s": statistics.median(seconds),
-        }  # fmt: skip
-    return rows
+    predictors = {
+        f"predict {precision}": cowin.load(checkpoint, device=device.type, precision=precision)
+        for precision in (["fp32", "bf16"] if native_bf16(device) else ["fp32"])
+    }
+    calls = {name: partial(predictor.predict, scan) for name, predictor in predictors.items()}
+    times = timed_interleaved(calls, repeats, partial(synchronise, device))
+    return {name: {"detections": len(calls[name]()), **times[name]} for name in calls}
 
 
 def print_report(report: dict) -> None:

@@ -431,6 +431,17 @@ def realtime_table(folder: Path, pairs: tuple[tuple[str, ...], ...] = REALTIME_P
     return lines
 
 
+def kitti_and_real_cells(folder: Path, name: str) -> tuple[str, str]:
+    """A row's KITTI BEV AP (R40, moderate) at 0.7 / 0.5 on synthetic val and its genuine
+    SemanticKITTI mask AP50, as table cells ("n/a" where the file does not exist)."""
+    kitti, real = _load(folder, f"kitti_{name}"), _load(folder, f"real_{name}")
+    bev = "n/a" if kitti is None else " / ".join(
+        _num(kitti[f"overlap_{o}"]["bev"]["R40"][1], 2) for o in ("0.7", "0.5")
+    )  # fmt: skip
+    sk = "n/a" if real is None else _num(real["semantickitti_masks"]["overall"]["AP50"])
+    return bev, sk
+
+
 def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[str]:
     """Each model on two schedule lengths: the final scores on synthetic val (200 scans), as
     KITTI result files, and on the genuine SemanticKITTI scans, with each run's periodic val."""
@@ -446,11 +457,7 @@ def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[st
             lines.append(f"| {LABELS[name]} | not run |" + " |" * 8)
             continue
         m, done = result["metrics"], _val_value(result, None)
-        kitti, real = _load(folder, f"kitti_{name}"), _load(folder, f"real_{name}")
-        bev = "n/a" if kitti is None else " / ".join(
-            _num(kitti[f"overlap_{o}"]["bev"]["R40"][1], 2) for o in ("0.7", "0.5")
-        )  # fmt: skip
-        sk = "n/a" if real is None else _num(real["semantickitti_masks"]["overall"]["AP50"])
+        bev, sk = kitti_and_real_cells(folder, name)
         curve = ", ".join(f"{r['step']}: {_num(r['mask_ap50'])}" for r in run["validation"])
         curve += f" ({periodic_post(run)} post-processing)"
         summary = run["summary"]
@@ -485,11 +492,7 @@ def readme_table(folder: Path, models: tuple[str, ...] = README_ROWS) -> list[st
         if result is None:
             continue
         m = result["metrics"]
-        kitti, real = _load(folder, f"kitti_{name}"), _load(folder, f"real_{name}")
-        bev = "n/a" if kitti is None else " / ".join(
-            _num(kitti[f"overlap_{o}"]["bev"]["R40"][1], 2) for o in ("0.7", "0.5")
-        )  # fmt: skip
-        sk = "n/a" if real is None else _num(real["semantickitti_masks"]["overall"]["AP50"])
+        bev, sk = kitti_and_real_cells(folder, name)
         label = LABELS[name] + (" (`checkpoints/cowin_synthetic.pt`)" if name == SHIPPED else "")
         lines.append(
             f"| {label} | {_num(m['mask_ap'])} | {_num(m['mask_ap50'])} | {_num(m['mask_ap70'])} "
