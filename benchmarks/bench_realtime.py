@@ -18,7 +18,8 @@ NAME:KEY=VALUE`` overrides one row's config, e.g. to time candidate real-time co
         [--repeats 10] [--bf16 auto|on|off] [--json FILE]
 
 Target (issue 11): <= 100 ms per scan (10 Hz) on these 2 cores in bf16; on a CPU without native
-bf16 the fp32 row is the one that counts.
+bf16 the fp32 row is the one that counts. ``--malloc keep`` (the default) keeps freed memory in the
+process as ``cowin predict`` does (`cowin.allocator`; `bench_allocator.py` compares the two).
 """
 
 import argparse
@@ -32,6 +33,8 @@ import torch
 # benchmarks/ is sys.path[0] when this file runs as a script
 from bench_backbone import timed_interleaved
 from bench_model import load_scan
+
+from cowin.allocator import keep_freed_memory
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_ROWS = (
@@ -120,6 +123,10 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--bf16", choices=BF16_CHOICES, default="auto")
     parser.add_argument("--json", type=Path, help="write the figures here as well")
+    parser.add_argument(
+        "--malloc", choices=("keep", "system"), default="keep",
+        help="keep: cowin.allocator.keep_freed_memory, as the CLI's predict does; system: glibc's",
+    )  # fmt: skip
     args = parser.parse_args()
     rows = {}
     for item in args.row or DEFAULT_ROWS:
@@ -134,7 +141,9 @@ def main() -> None:
             parser.error(f"--set {item}: expected NAME:KEY=VALUE for a --row NAME")
         sets.setdefault(name, []).append(override)
     torch.set_num_threads(args.threads)
+    kept = args.malloc == "keep" and keep_freed_memory()
     print(describe_line())
+    print(f"malloc: {'freed memory kept (cowin.allocator)' if kept else 'glibc defaults'}")
     scan, source = load_scan()
     print(f"scan: {source}, {scan.shape[0]} points; batch 1; {args.repeats} rounds")
     precisions, skipped = benchmark_precisions(args.bf16)
@@ -148,7 +157,8 @@ def main() -> None:
         print(skipped)
     if args.json:
         settings = {"threads": args.threads, "repeats": args.repeats, "scan": source,
-                    "points": int(scan.shape[0]), "target_s": TARGET_S}  # fmt: skip
+                    "points": int(scan.shape[0]), "target_s": TARGET_S,
+                    "malloc": "keep" if kept else "system"}  # fmt: skip
         record = {"machine": describe(), "settings": settings, "runs": runs}
         args.json.write_text(json.dumps(record, indent=2) + "\n")
         print(f"wrote {args.json}")

@@ -1,6 +1,7 @@
 """benchmarks/bench_realtime.py: a tiny run times every row and writes the figures it prints."""
 
 import json
+import platform
 import subprocess
 import sys
 from pathlib import Path
@@ -29,6 +30,8 @@ def test_tiny_run_writes_every_row_and_part(tmp_path: Path) -> None:
     assert "tiny_fp / tiny (predict)" in done.stdout
     report = json.loads(out.read_text())
     assert report["machine"]["cpu"] and report["settings"]["threads"] == 1
+    kept = platform.libc_ver()[0] == "glibc"  # --malloc keep, the default, needs glibc
+    assert report["settings"]["malloc"] == ("keep" if kept else "system")
     assert set(report["runs"]) == {"fp32"}
     rows = report["runs"]["fp32"]
     assert rows["tiny"]["overrides"] == [] and rows["tiny_fp"]["overrides"] == [

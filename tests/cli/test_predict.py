@@ -230,3 +230,16 @@ def test_without_checkpoint_the_shipped_one_runs(
     )
     assert missing.exit_code != 0 and "Traceback" not in missing.output
     assert "gone.pt: no shipped checkpoint here" in missing.output
+
+
+def test_a_bad_malloc_mode_is_one_line(
+    tmp_path: Path, tiny_checkpoint: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    scan = tmp_path / "scan.npy"
+    np.save(scan, np.zeros((10, 4), np.float32))
+    monkeypatch.setenv("COWIN_MALLOC", "tcmalloc")  # cowin.allocator: keep or system
+    result = invoke("predict", "--checkpoint", tiny_checkpoint, "--points", scan,
+                    "--out", tmp_path / "o", "--no-progress")  # fmt: skip
+    assert result.exit_code == 2, result.output
+    assert "COWIN_MALLOC must be one of keep, system" in result.output
+    assert result.output.count("\n") == 1

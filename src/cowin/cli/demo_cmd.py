@@ -26,8 +26,10 @@ def demo(
     ] = None,
 ) -> None:
     """Detect vehicles on a synthetic street (and KITTI frames): print, score and draw them."""
+    from cowin.allocator import keep_freed_memory
     from cowin.inference.demo import demo_predictor, describe, run_demo
 
+    keep_freed_memory()  # scans reuse the last one's pages (cowin.allocator; COWIN_MALLOC=system)
     predictor, headline = demo_predictor(checkpoint)
     typer.echo(headline)
     for scene in run_demo(predictor, out, kitti_root):

@@ -39,6 +39,7 @@ def evaluate_checkpoint(
     ] = False,
 ) -> None:
     """Score a checkpoint on a split with every metric that fits its layout."""
+    from cowin.allocator import keep_freed_memory
     from cowin.errors import CowinError
     from cowin.eval.model_eval import evaluate_on_split
     from cowin.train import checkpoint as ckpt
@@ -47,6 +48,7 @@ def evaluate_checkpoint(
 
     if split not in ("train", "val"):
         raise CowinError(f"--split must be train or val, got {split!r}")
+    keep_freed_memory()  # scans reuse the last one's pages (cowin.allocator; COWIN_MALLOC=system)
     payload = ckpt.load_checkpoint(checkpoint, resumable=False)
     cfg = ckpt.config_of(payload, checkpoint, data_overrides(data) + (overrides or []))
     model = ckpt.model_from_checkpoint(payload, cfg, checkpoint)

@@ -48,6 +48,7 @@ def predict(
     progress: Annotated[bool, typer.Option("--progress/--no-progress")] = True,
 ) -> None:
     """Predict vehicles (masks, footprints, 3D boxes) and write frames, KITTI results, pictures."""
+    from cowin.allocator import keep_freed_memory
     from cowin.compiling import parse_parts
     from cowin.data.scanfile import read_transform, scan_files
     from cowin.errors import CowinError
@@ -65,6 +66,7 @@ def predict(
     files = scan_files(points) if points is not None else []
     matrix = read_transform(transform) if transform is not None else None
     source = DatasetSplit(format=format, root=root, split=split) if format is not None else None
+    keep_freed_memory()  # scans reuse the last one's pages (cowin.allocator; COWIN_MALLOC=system)
     predictor = load(
         checkpoint or shipped_checkpoint(),
         device,
