@@ -10,7 +10,7 @@ pages of the last one; `benchmarks/bench_allocator.py` measures what it gives ag
 defaults. What it costs: freed memory stays with the process (its RSS keeps the peak of a scan).
 
 The inference commands (``cowin predict``, ``cowin demo``, ``cowin evaluate checkpoint``) call it;
-training does not (``benchmarks/bench_train.py`` showed no gain there). ``COWIN_MALLOC=system``
+training does not (its step was no faster with it: README, Benchmarks). ``COWIN_MALLOC=system``
 keeps glibc's defaults. Only glibc has these settings: elsewhere (macOS, Windows, musl) it does
 nothing.
 """
