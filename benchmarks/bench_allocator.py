@@ -9,13 +9,16 @@ kept memory (``keep``). Each loads the same rows and times ``--repeats`` rounds 
 ``Predictor.predict``; the rows take turns inside a child). The two children of a pair run back to
 back, so the ratio of their best rounds compares like with like on a shared CPU; the figure is the
 median of the pairs' ratios. Each child's peak RSS (``ru_maxrss``) is printed too: what keeping
-freed memory costs. The machine line comes first.
+freed memory costs; with ``--varied-scans N`` the first pair's children then run N scans of 20k
+points to all of them (jittered) through the first row and print their resident memory after each:
+whether kept memory piles up when every scan's buffers differ in size. The machine line comes
+first.
 
 A row is ``NAME=PATH``, as in bench_realtime: a checkpoint (``.pt``) or a config (``.yaml``, seeded
 random weights: compare its ``forward``). fp32 only (the setting does not depend on precision).
 
     python benchmarks/bench_allocator.py [--row main=checkpoints/cowin_synthetic.pt]
-        [--pairs 4] [--repeats 8] [--threads 2] [--json FILE]
+        [--pairs 4] [--repeats 8] [--threads 2] [--varied-scans 0] [--json FILE]
 """
 
 import argparse
@@ -34,8 +37,31 @@ MODES = ("system", "keep")
 PARTS = ("forward", "decode", "predict")
 
 
-def child(rows: dict[str, str], repeats: int, threads: int) -> dict:
-    """One process: apply the mode of $COWIN_MALLOC, time every row's parts, taking turns."""
+def resident_mb() -> float:
+    """This process's resident memory now (not its peak): /proc/self/statm's second field."""
+    return int(Path("/proc/self/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+
+
+def varied_scans(model, scan, count: int) -> list[float]:
+    """Resident MB after each of ``count`` predictions on scans of 20k to all points, jittered:
+    whether kept memory piles up when every scan's buffers have other sizes."""
+    import numpy as np
+
+    rng = np.random.default_rng(0)
+    fewest = min(20_000, scan.shape[0] // 2)
+    resident = []
+    for _ in range(count):
+        chosen = rng.choice(scan.shape[0], int(rng.integers(fewest, scan.shape[0])), replace=False)
+        varied = scan[chosen].copy()
+        varied[:, :2] += rng.normal(0.0, 0.5, (chosen.size, 2)).astype(np.float32)
+        model.predict(varied)
+        resident.append(resident_mb())
+    return resident
+
+
+def child(rows: dict[str, str], repeats: int, threads: int, varied: int) -> dict:
+    """One process: apply the mode of $COWIN_MALLOC, time every row's parts, taking turns; then
+    ``varied`` scans of other sizes through the first row."""
     import torch
     from bench_model import load_scan
     from bench_realtime import predictor, row_calls
@@ -45,11 +71,11 @@ def child(rows: dict[str, str], repeats: int, threads: int) -> dict:
     applied = keep_freed_memory()  # does nothing under COWIN_MALLOC=system
     torch.set_num_threads(threads)
     scan, _ = load_scan()
-    calls = {}
+    calls, models = {}, []
     with torch.inference_mode():
         for name, path in rows.items():
-            model = predictor(path, "fp32", [])
-            calls |= {f"{name}/{part}": call for part, call in row_calls(model, scan).items()}
+            models.append(predictor(path, "fp32", []))
+            calls |= {f"{name}/{part}": call for part, call in row_calls(models[-1], scan).items()}
         for call in calls.values():  # warm-up: oneDNN caches, and the heap the mode keeps
             call()
         times: dict[str, list[float]] = {key: [] for key in calls}
@@ -58,13 +84,15 @@ def child(rows: dict[str, str], repeats: int, threads: int) -> dict:
                 start = time.perf_counter()
                 call()
                 times[key].append(time.perf_counter() - start)
-    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    return {"applied": applied, "times": times, "peak_rss_mb": peak_mb}
+        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        resident = varied_scans(models[0], scan, varied)
+    return {"applied": applied, "times": times, "peak_rss_mb": peak_mb, "varied_rss_mb": resident}
 
 
-def run_child(mode: str, row_args: list[str], repeats: int, threads: int) -> dict:
-    command = [sys.executable, __file__, "--child", "--repeats", str(repeats),
-               "--threads", str(threads), *(f"--row={row}" for row in row_args)]  # fmt: skip
+def run_child(mode: str, row_args: list[str], args: argparse.Namespace, varied: int) -> dict:
+    command = [sys.executable, __file__, "--child", "--repeats", str(args.repeats),
+               "--threads", str(args.threads), "--varied-scans", str(varied),
+               *(f"--row={row}" for row in row_args)]  # fmt: skip
     env = {**os.environ, "COWIN_MALLOC": mode}
     done = subprocess.run(command, capture_output=True, text=True, env=env, check=False)
     if done.returncode != 0:
@@ -99,6 +127,11 @@ def print_table(summary: dict, pairs: list[dict[str, dict]]) -> None:
     for mode in MODES:
         peaks = [pair[mode]["peak_rss_mb"] for pair in pairs]
         print(f"peak RSS {mode}: {min(peaks):.0f}-{max(peaks):.0f} MB")
+        resident = pairs[0][mode]["varied_rss_mb"]
+        if resident:
+            print(f"resident memory over {len(resident)} varied scans, {mode}: "
+                  f"{resident[0]:.0f} MB after the first, {max(resident):.0f} MB at most, "
+                  f"{resident[-1]:.0f} MB after the last")  # fmt: skip
 
 
 def parse_args() -> argparse.Namespace:
@@ -107,11 +140,15 @@ def parse_args() -> argparse.Namespace:
     parser.add_argument("--pairs", type=int, default=4, help="system / keep children, in turn")
     parser.add_argument("--repeats", type=int, default=8, help="timed rounds per child")
     parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument(
+        "--varied-scans", type=int, default=0, metavar="N",
+        help="then N scans of other sizes through the first row, resident memory after each",
+    )  # fmt: skip
     parser.add_argument("--json", type=Path, help="write the figures here as well")
     parser.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    if args.pairs < 1 or args.repeats < 1:
-        parser.error("--pairs and --repeats must be at least 1")
+    if args.pairs < 1 or args.repeats < 1 or args.varied_scans < 0:
+        parser.error("--pairs and --repeats must be at least 1, --varied-scans at least 0")
     args.row = args.row or list(DEFAULT_ROWS)
     for row in args.row:
         name, _, path = row.partition("=")
@@ -124,16 +161,15 @@ def main() -> None:
     args = parse_args()
     rows = dict(row.split("=", 1) for row in args.row)
     if args.child:
-        print(json.dumps(child(rows, args.repeats, args.threads)))
+        print(json.dumps(child(rows, args.repeats, args.threads, args.varied_scans)))
         return
     from cowin.machine import describe, describe_line
 
     print(describe_line())
     pairs = []
     for index in range(args.pairs):
-        pairs.append(
-            {mode: run_child(mode, args.row, args.repeats, args.threads) for mode in MODES}
-        )
+        varied = args.varied_scans if index == 0 else 0
+        pairs.append({mode: run_child(mode, args.row, args, varied) for mode in MODES})
         print(f"pair {index + 1} of {args.pairs} done", file=sys.stderr)
     if not pairs[0]["keep"]["applied"]:
         print("note: keep_freed_memory did nothing here (not glibc): both modes are the same")
@@ -143,6 +179,7 @@ def main() -> None:
         report = {"machine": describe(), "rows": rows, "pairs": args.pairs,
                   "repeats": args.repeats, "summary": summary,
                   "peak_rss_mb": {m: [p[m]["peak_rss_mb"] for p in pairs] for m in MODES},
+                  "varied_rss_mb": {m: pairs[0][m]["varied_rss_mb"] for m in MODES},
                   "applied": pairs[0]["keep"]["applied"]}  # fmt: skip
         args.json.write_text(json.dumps(report, indent=1) + "\n")
         print(f"wrote {args.json}")

@@ -19,7 +19,8 @@ def test_a_row_that_is_not_a_file_is_one_line(tmp_path: Path) -> None:
 def test_tiny_run_times_both_modes_per_pair(tmp_path: Path) -> None:
     out = tmp_path / "allocator.json"
     command = [sys.executable, str(SCRIPT), "--row", f"tiny={REPO / 'configs' / 'tiny.yaml'}",
-               "--pairs", "2", "--repeats", "1", "--threads", "1", "--json", str(out)]  # fmt: skip
+               "--pairs", "2", "--repeats", "1", "--threads", "1", "--varied-scans", "2",
+               "--json", str(out)]  # fmt: skip
     done = subprocess.run(command, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     assert "native bf16" in done.stdout and "keep/system" in done.stdout
@@ -33,3 +34,6 @@ def test_tiny_run_times_both_modes_per_pair(tmp_path: Path) -> None:
         ratios = entry["keep_over_system"]["per_pair"]
         assert len(ratios) == 2 and all(r > 0 for r in ratios)
     assert all(len(peaks) == 2 and min(peaks) > 0 for peaks in report["peak_rss_mb"].values())
+    for resident in report["varied_rss_mb"].values():  # the first pair's children only
+        assert len(resident) == 2 and min(resident) > 0
+    assert "resident memory over 2 varied scans, keep" in done.stdout
