@@ -6,7 +6,9 @@ one warm-up forward, then the min and the median of ``--repeats`` timed forwards
 taking turns in this process so the ratios compare like with like. The attention-cost table of
 `attention_cost` is printed for the default config (the paper's 400x is stage 1's ratio).
 
-    python benchmarks/bench_backbone.py [--repeats 5] [--threads 2] [--json]
+    python benchmarks/bench_backbone.py [--repeats 5] [--threads 2] [--json] [--bf16 auto|on|off]
+
+bf16 rows only where the CPU has native bf16 (``--bf16 auto``), as in every benchmark here.
 
 Guide (issue 4): the whole Co-Win forward <= 0.75 s, so the backbone should stay near 0.25 s.
 """
@@ -51,13 +53,17 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", action="store_true")
+    parser.add_argument("--bf16", choices=("auto", "on", "off"), default="auto",
+                        help="auto: the bf16 rows only where the CPU has native bf16")  # fmt: skip
     args = parser.parse_args()
 
     from cowin.backbone.cost import attention_cost
     from cowin.backbone.resnet import ResNet50Backbone, ResNet50Config
     from cowin.backbone.spcn import SpcnBackbone, SpcnConfig
+    from cowin.machine import benchmark_precisions, describe, describe_line
 
     torch.set_num_threads(args.threads)
+    precisions, skipped = benchmark_precisions(args.bf16)
     torch.manual_seed(0)
     bev, ggit = torch.randn(1, 64, 400, 400), torch.randn(1, 16, 64)
     models = {
@@ -71,14 +77,19 @@ def main() -> None:
     for name, model in models.items():
         model.eval()
         forwards[f"{name}/fp32"] = lambda m=model: m(bev, ggit)
-        forwards[f"{name}/bf16"] = autocast(forwards[f"{name}/fp32"], torch.bfloat16)
+        if "bf16" in precisions:
+            forwards[f"{name}/bf16"] = autocast(forwards[f"{name}/fp32"], torch.bfloat16)
     with torch.no_grad():
         results = timed_interleaved(forwards, args.repeats)
     params = {name: sum(p.numel() for p in m.parameters()) for name, m in models.items()}
     cost = attention_cost(SpcnConfig(), (400, 400))
     if args.json:
-        print(json.dumps({"latency": results, "params": params, "attention": cost}, indent=1))
+        record = {"machine": describe(), "latency": results, "params": params, "attention": cost}
+        print(json.dumps(record, indent=1))
         return
+    print(describe_line())
+    if skipped:
+        print(skipped)
     for key, value in results.items():
         print(f"{key:28s} min {value['min_s']:.3f} s  median {value['median_s']:.3f} s")
     spcn, resnet = results["spcn_linear/fp32"], results["resnet50/fp32"]

@@ -21,6 +21,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cowin.eval.kitti import KittiAnnos, evaluate_kitti, load_annos  # noqa: E402
+from cowin.machine import cpu_line  # noqa: E402
 
 SIZES = {
     "Car": (1.5, 1.6, 3.9),
@@ -105,6 +106,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=3769)
     parser.add_argument("--with-files", action="store_true")
     args = parser.parse_args()
+    print(cpu_line())  # the CPUs here differ: compare within one run
     gts, dts = synthetic_split(args.frames)
     print(
         f"{args.frames} frames, {sum(map(len, gts))} GT, {sum(map(len, dts))} predictions; "

@@ -31,6 +31,7 @@ from cowin.geometry import (  # noqa: E402
     points_in_box,
     rasterize_polygons,
 )
+from cowin.machine import cpu_line  # noqa: E402
 
 ROI = Roi(x_range=(0.0, 70.4), y_range=(-40.0, 40.0), z_range=(-3.0, 1.0))  # KITTI's usual ROI
 GRID = BevGrid.from_roi(ROI, 0.2)
@@ -104,6 +105,7 @@ def main() -> None:
         torch.set_num_threads(1)
     except ImportError:
         pass
+    print(cpu_line())  # the CPUs here differ: compare within one run
     rng = np.random.default_rng(0)
     points, boxes = synthetic_scene(rng, 120_000, 30)
     objects = [lidar_box_to_kitti_object(box, CALIB, "Car") for box in boxes]

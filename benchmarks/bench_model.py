@@ -10,7 +10,11 @@ counts, not the median, because the 2-core machine is shared and other load only
 load average is printed). Peak memory comes from a separate child per model and precision that runs
 one forward (``ru_maxrss``: the Python + torch import included).
 
-    python benchmarks/bench_model.py [--config configs/kitti.yaml] [--repeats 3] [--no-bf16]
+    python benchmarks/bench_model.py [--config configs/kitti.yaml] [--repeats 3]
+        [--bf16 auto|on|off]
+
+bf16 runs where the CPU has it natively (``--bf16 auto``, the default; without AMX / AVX512_BF16 a
+bf16 matrix product is up to ~150x slower than fp32); the machine line comes first.
 
 Targets (issue 4): Co-Win fp32 <= 0.75 s per scan, no slower than the baseline, peak RSS < 3 GB.
 """
@@ -170,32 +174,41 @@ def report(rows: dict[str, dict], timing: dict) -> None:
 
 
 def main() -> None:
+    from cowin.machine import BF16_CHOICES, benchmark_precisions, describe_line
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--config", default=str(REPO / "configs" / "kitti.yaml"))
     parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--no-bf16", action="store_true", help="skip the bf16 autocast runs")
+    parser.add_argument(
+        "--bf16", choices=BF16_CHOICES, default="auto",
+        help="auto: the bf16 autocast runs only where the CPU has native bf16",
+    )  # fmt: skip
     parser.add_argument("--child", choices=["times", "memory"], help=argparse.SUPPRESS)
-    parser.add_argument("--bf16", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--child-bf16", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument(
         "--set", action="append", default=[], help="override, e.g. model.afn.channels=32"
     )
     args = parser.parse_args()
     if args.child == "times":
-        print(json.dumps(measure_times(args.config, args.set, args.bf16, args.repeats)))
+        print(json.dumps(measure_times(args.config, args.set, args.child_bf16, args.repeats)))
         return
     if args.child == "memory":
-        print(json.dumps(measure_memory(args.config, args.set, args.bf16)))
+        print(json.dumps(measure_memory(args.config, args.set, args.child_bf16)))
         return
+    print(describe_line())
+    precisions, skipped = benchmark_precisions(args.bf16)
     common = ["--config", args.config, "--repeats", str(args.repeats)]
     common += [f"--set={o}" for o in args.set]
     rows, timing = {}, None
-    for bf16 in [False] if args.no_bf16 else [False, True]:
-        flag, label = ["--bf16"] * bf16, "bf16" if bf16 else "fp32"
+    for label in precisions:
+        flag = ["--child-bf16"] * (label == "bf16")
         timing = run_child(["times", *common, *flag])
         for name, extra in (("cowin", []), ("baseline", BASELINE)):
             memory = run_child(["memory", *common, *flag, *[f"--set={o}" for o in extra]])
             rows[f"{name} {label}"] = {**timing["times"][name], **memory}
     report(rows, timing)
+    if skipped:
+        print(skipped)
 
 
 if __name__ == "__main__":

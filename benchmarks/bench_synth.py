@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from cowin.machine import cpu_line
+
 
 def rss_mb() -> float:
     for line in Path("/proc/self/status").read_text().splitlines():
@@ -86,6 +88,7 @@ def main() -> None:
         "--out", type=Path, default=None, help="where to write (default: a temp dir)"
     )
     args = parser.parse_args()
+    print(cpu_line())  # the CPUs here differ: compare within one run
     bench_cast(min(args.scans, 30))
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)

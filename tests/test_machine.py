@@ -56,3 +56,16 @@ def test_benchmark_precisions_follow_the_bf16_flag(monkeypatch, choice, flags, e
     assert (skipped is not None) == says_why
     with pytest.raises(ValueError, match="--bf16"):
         machine.benchmark_precisions("force")
+
+
+@pytest.mark.parametrize(
+    ("flags", "says"),
+    [((), "none (bf16 emulated: slow)"), (("amx_bf16", "avx512_bf16"), "amx_bf16, avx512_bf16")],
+)
+def test_the_machine_line_names_the_cpu_and_its_bf16(monkeypatch, flags, says):
+    """What every benchmark prints first (the CPUs here differ: compare within one run only)."""
+    monkeypatch.setattr(machine, "cpu_model", lambda: "Test CPU 9000")
+    monkeypatch.setattr(machine, "cpu_bf16_flags", lambda: flags)
+    assert machine.cpu_line() == f"CPU Test CPU 9000; native bf16: {says}"
+    line = machine.describe_line()
+    assert line.startswith(machine.cpu_line() + "; torch ") and " threads" in line

@@ -53,12 +53,16 @@ def describe() -> dict[str, object]:
     }
 
 
+def cpu_line() -> str:
+    """The CPU and its native bf16, without importing torch (for the numpy-only benchmarks)."""
+    bf16 = ", ".join(cpu_bf16_flags()) or "none (bf16 emulated: slow)"
+    return f"CPU {cpu_model()}; native bf16: {bf16}"
+
+
 def describe_line() -> str:
     info = describe()
-    bf16 = ", ".join(info["cpu_bf16"]) or "none (bf16 emulated: slow)"
     gpu = f"; GPU {info['cuda']}" if info["cuda"] else ""
-    torch_part = f"torch {info['torch']}, {info['threads']} threads"
-    return f"CPU {info['cpu']}; native bf16: {bf16}; {torch_part}{gpu}"
+    return f"{cpu_line()}; torch {info['torch']}, {info['threads']} threads{gpu}"
 
 
 def native_bf16(device: "torch.device") -> bool:
