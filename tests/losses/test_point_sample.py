@@ -62,3 +62,21 @@ def test_importance_zero_draws_uniform_points_only() -> None:
         never, 3, 10, oversample=3.0, importance=0.0, device=CPU, generator=None
     )
     assert points.shape == (3, 10, 2)
+
+
+def test_importance_points_keep_exactly_the_top_set_then_fresh_points() -> None:
+    """The unsorted topk keeps the same set as a sorted one; the order is free (a mean follows)."""
+
+    def score(candidates: torch.Tensor) -> torch.Tensor:
+        return -(candidates[..., 0] - 0.3).abs() - (candidates[..., 1] - 0.6).abs()
+
+    points = ps.importance_points(score, 3, 40, oversample=3.0, importance=0.5, device=CPU,
+                                  generator=torch.Generator().manual_seed(7))  # fmt: skip
+    replay = torch.Generator().manual_seed(7)  # the same draws: candidates, then fresh points
+    candidates = ps.random_points((3, 120), device=CPU, generator=replay)
+    best = torch.gather(candidates, 1, score(candidates).topk(20, dim=1).indices[..., None]
+                        .expand(-1, -1, 2))  # fmt: skip
+    for got, want in zip(points[:, :20], best, strict=True):
+        assert sorted(map(tuple, got.tolist())) == sorted(map(tuple, want.tolist()))
+    fresh = ps.random_points((3, 20), device=CPU, generator=replay)
+    torch.testing.assert_close(points[:, 20:], fresh, rtol=0, atol=0)

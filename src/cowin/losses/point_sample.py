@@ -120,7 +120,10 @@ def importance_points(
     candidates = random_points(
         (pairs, int(oversample * num_points)), device=device, generator=generator
     )
-    top = uncertainty(candidates).topk(num_uncertain, dim=1).indices  # (pairs, num_uncertain)
+    # The set of the most uncertain, in no order: the loss is a mean over the points, and an
+    # unsorted topk is ~2.4x faster on a CPU at the KITTI sizes (benchmarks/bench_importance.py)
+    scores = uncertainty(candidates)  # (pairs, S)
+    top = scores.topk(num_uncertain, dim=1, sorted=False).indices  # (pairs, num_uncertain)
     chosen = torch.gather(candidates, 1, top[..., None].expand(-1, -1, 2))
     fresh = random_points((pairs, num_points - num_uncertain), device=device, generator=generator)
     return torch.cat([chosen, fresh], dim=1)
