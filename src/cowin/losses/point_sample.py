@@ -121,7 +121,7 @@ def importance_points(
         (pairs, int(oversample * num_points)), device=device, generator=generator
     )
     # The set of the most uncertain, in no order: the loss is a mean over the points, and an
-    # unsorted topk is ~2.4x faster on a CPU at the KITTI sizes (benchmarks/bench_importance.py)
+    # unsorted topk is ~2.3x faster on a CPU at the kitti_cpu sizes (benchmarks/bench_importance.py)
     scores = uncertainty(candidates)  # (pairs, S)
     top = scores.topk(num_uncertain, dim=1, sorted=False).indices  # (pairs, num_uncertain)
     chosen = torch.gather(candidates, 1, top[..., None].expand(-1, -1, 2))
