@@ -28,13 +28,11 @@ import resource
 import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT_ROWS = (f"main={REPO / 'checkpoints' / 'cowin_synthetic.pt'}",)
 MODES = ("system", "keep")
-PARTS = ("forward", "decode", "predict")
 
 
 def resident_mb() -> float:
@@ -63,6 +61,7 @@ def child(rows: dict[str, str], repeats: int, threads: int, varied: int) -> dict
     """One process: apply the mode of $COWIN_MALLOC, time every row's parts, taking turns; then
     ``varied`` scans of other sizes through the first row."""
     import torch
+    from bench_backbone import timed_rounds
     from bench_model import load_scan
     from bench_realtime import predictor, row_calls
 
@@ -76,14 +75,7 @@ def child(rows: dict[str, str], repeats: int, threads: int, varied: int) -> dict
         for name, path in rows.items():
             models.append(predictor(path, "fp32", []))
             calls |= {f"{name}/{part}": call for part, call in row_calls(models[-1], scan).items()}
-        for call in calls.values():  # warm-up: oneDNN caches, and the heap the mode keeps
-            call()
-        times: dict[str, list[float]] = {key: [] for key in calls}
-        for _ in range(repeats):
-            for key, call in calls.items():
-                start = time.perf_counter()
-                call()
-                times[key].append(time.perf_counter() - start)
+        times = timed_rounds(calls, repeats)  # its warm-up fills the heap the mode keeps
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         resident = varied_scans(models[0], scan, varied)
     return {"applied": applied, "times": times, "peak_rss_mb": peak_mb, "varied_rss_mb": resident}

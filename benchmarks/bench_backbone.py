@@ -21,11 +21,9 @@ import time
 import torch
 
 
-def timed_interleaved(
-    forwards: dict, repeats: int, synchronise=lambda: None
-) -> dict[str, dict[str, float]]:
-    """Min and median seconds of each forward; the variants take turns, so a burst of load from
-    other processes hits all of them alike (the min is the most robust figure on a shared CPU).
+def timed_rounds(forwards: dict, repeats: int, synchronise=lambda: None) -> dict[str, list[float]]:
+    """Seconds of each forward in each of ``repeats`` rounds, after one warm-up call each; the
+    variants take turns, so a burst of load from other processes hits all of them alike.
     ``synchronise`` runs before and after each timed call: a GPU's queue (bench_gpu)."""
     for forward in forwards.values():
         forward()  # warm-up: allocator, oneDNN primitive caches
@@ -37,6 +35,15 @@ def timed_interleaved(
             forward()
             synchronise()
             times[name].append(time.perf_counter() - start)
+    return times
+
+
+def timed_interleaved(
+    forwards: dict, repeats: int, synchronise=lambda: None
+) -> dict[str, dict[str, float]]:
+    """Min and median seconds of each forward over `timed_rounds` (the min is the most robust
+    figure on a shared CPU)."""
+    times = timed_rounds(forwards, repeats, synchronise)
     return {n: {"min_s": min(t), "median_s": statistics.median(t)} for n, t in times.items()}
 
 
@@ -49,18 +56,19 @@ def autocast(forward, dtype):
 
 
 def main() -> None:
+    from cowin.machine import BF16_CHOICES, benchmark_precisions, describe, describe_line
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--json", action="store_true")
-    parser.add_argument("--bf16", choices=("auto", "on", "off"), default="auto",
+    parser.add_argument("--bf16", choices=BF16_CHOICES, default="auto",
                         help="auto: the bf16 rows only where the CPU has native bf16")  # fmt: skip
     args = parser.parse_args()
 
     from cowin.backbone.cost import attention_cost
     from cowin.backbone.resnet import ResNet50Backbone, ResNet50Config
     from cowin.backbone.spcn import SpcnBackbone, SpcnConfig
-    from cowin.machine import benchmark_precisions, describe, describe_line
 
     torch.set_num_threads(args.threads)
     precisions, skipped = benchmark_precisions(args.bf16)
