@@ -4,8 +4,7 @@ PyTorch's CPU tensors come from ``malloc``. glibc serves a block above its mmap 
 at start, raised as such blocks are freed, at most 32 MiB) with fresh pages from the kernel, and
 hands the free top of its heap back once it passes the trim threshold. So each scan's BEV-sized
 buffers (a 176 x 200 plane of 48 fp32 channels is 6.8 MB) are faulted in and zeroed by the kernel
-again on every forward: in the profile of one AFN encoder forward, a ``cat`` that takes 0.3 ms on
-reused memory took 4 ms. `keep_freed_memory` sets both thresholds high, so the next scan reuses the
+again on every forward. `keep_freed_memory` sets both thresholds high, so the next scan reuses the
 pages of the last one; `benchmarks/bench_allocator.py` measures what it gives against glibc's
 defaults. What it costs: freed memory stays with the process (its RSS keeps the peak of a scan).
 
