@@ -1,6 +1,6 @@
 """Speed and memory of the synthetic LiDAR: a benchmark, not a test.
 
-    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python benchmarks/bench_synth.py [--scans 100]
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python -m benchmarks.bench_synth [--scans 100] [--json PATH]
 
 In this process (one core) it prints: scans/s and rays/s of the ray cast alone (with the noise
 and the motion distortion) over ``CAST_SCENES`` scenes of different layouts; of single-scan
@@ -11,7 +11,6 @@ so the trend shows whether memory grows with the number of scans. Goal: >= 5 sca
 points per second per core, peak RSS < 1 GB for 10,000 scans.
 """
 
-import argparse
 import resource
 import tempfile
 import time
@@ -19,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from cowin.machine import cpu_line
+from benchmarks.harness import begin, options, write_json
 
 
 def rss_mb() -> float:
@@ -29,20 +28,26 @@ def rss_mb() -> float:
     return float("nan")
 
 
-def report(name: str, scans: int, wall: float, cpu: float, points: float) -> None:
+def report(name: str, scans: int, wall: float, cpu: float, points: float) -> dict[str, float]:
     """Per wall second and per CPU second of this process (= per core: the run is single-threaded,
-    and CPU time stays honest on a machine shared with other jobs)."""
+    and CPU time stays honest on a machine shared with other jobs); printed and returned."""
     rays = 64 * 2048 * scans
     print(
         f"{name:<13}: {scans / wall:5.2f} scans/s wall, {scans / cpu:5.2f} scans/s per CPU-s "
         f"({rays / cpu / 1e3:4.0f}k rays/CPU-s), {points:7.0f} points/scan, {scans} scans"
     )
+    return {
+        "scans": scans,
+        "scans_per_wall_s": scans / wall,
+        "scans_per_cpu_s": scans / cpu,
+        "points_per_scan": points,
+    }
 
 
 CAST_SCENES = 6
 
 
-def bench_cast(scans: int) -> None:
+def bench_cast(scans: int) -> dict[str, float]:
     """The ray cast and sensor model alone, on the poses of ``CAST_SCENES`` sequences."""
     from cowin.data.synth.sensor import LidarConfig, scan
     from cowin.data.synth.sequence import motion_at
@@ -70,21 +75,21 @@ def bench_cast(scans: int) -> None:
             cpu + time.process_time() - clock,
             done + per_scene,
         )
-    report("cast only", done, wall, cpu, points / done)
+    return report("cast only", done, wall, cpu, points / done)
 
 
-def bench_training_stream(scenes: int) -> None:
+def bench_training_stream(scenes: int) -> dict[str, float]:
     """Single-scan scenes as ``data.format=synthetic`` streams them (build + cast + truth)."""
     from cowin.data.synth.sequence import generate_sequence
 
     start, clock, points = time.perf_counter(), time.process_time(), 0
     for index in range(scenes):
         points += len(next(generate_sequence(0, index, 1)).frame.points)
-    report("1-scan scenes", scenes, time.perf_counter() - start, time.process_time() - clock,
+    return report("1-scan scenes", scenes, time.perf_counter() - start, time.process_time() - clock,
            points / scenes)  # fmt: skip
 
 
-def bench_pipeline(scans: int, out: Path) -> None:
+def bench_pipeline(scans: int, out: Path) -> dict[str, object]:
     from cowin.data.synth.generate import GenerateJob, write_scene
 
     job = GenerateJob(format="semantickitti", out=out, scenes=1, scans=scans, seed=0)
@@ -100,29 +105,34 @@ def bench_pipeline(scans: int, out: Path) -> None:
     write_scene(job, 0, on_scan=on_scan)
     elapsed, cpu = time.perf_counter() - start, time.process_time() - cpu
     files = sorted((out / "sequences" / "00" / "velodyne").glob("*.bin"))
-    report("pipeline", scans, elapsed, cpu, sum(p.stat().st_size for p in files) / 16 / len(files))
+    points = sum(p.stat().st_size for p in files) / 16 / len(files)
+    figures: dict[str, object] = dict(report("pipeline", scans, elapsed, cpu, points))
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print("RSS trend (scans: MB): " + ", ".join(f"{n}: {mb:.0f}" for n, mb in marks))
-    print(f"peak RSS  : {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+    print(f"peak RSS  : {peak:.0f} MB")
+    return figures | {"rss_mb_by_scans": dict(marks), "peak_rss_mb": peak}
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawTextHelpFormatter
-    )
+    # numpy only, one process: no torch threads or precisions to choose
+    parser = options(__doc__, repeats=None, threads=None, bf16=False)
     parser.add_argument("--scans", type=int, default=100)
     parser.add_argument(
         "--out", type=Path, default=None, help="where to write (default: a temp dir)"
     )
     args = parser.parse_args()
-    print(cpu_line())  # the CPUs here differ: compare within one run
-    bench_cast(min(args.scans, 36))
-    bench_training_stream(min(args.scans, 20))
+    begin(args, torch=False)  # the CPUs here differ: compare within one run
+    record: dict[str, object] = {
+        "cast_only": bench_cast(min(args.scans, 36)),
+        "training_stream": bench_training_stream(min(args.scans, 20)),
+    }
     if args.out is not None:
         args.out.mkdir(parents=True, exist_ok=True)
-        bench_pipeline(args.scans, args.out)
-        return
-    with tempfile.TemporaryDirectory() as tmp:
-        bench_pipeline(args.scans, Path(tmp))
+        record["pipeline"] = bench_pipeline(args.scans, args.out)
+    else:
+        with tempfile.TemporaryDirectory() as tmp:
+            record["pipeline"] = bench_pipeline(args.scans, Path(tmp))
+    write_json(args, record, torch=False)
 
 
 if __name__ == "__main__":

@@ -12,12 +12,8 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 BENCHMARKS = REPO / "benchmarks"
-# Benchmarks that other branches are editing now: converted when their branches merge. Remove a
-# name here once its script is on the harness.
-NOT_YET_CONVERTED = {
-    "bench_synth.py",
-    "realism.py",
-}
+# Benchmarks not on the harness yet (none now): a name here is exempt from the static check below.
+NOT_YET_CONVERTED: set[str] = set()
 SIBLINGS = {path.stem for path in BENCHMARKS.glob("*.py")} - {"__init__"}
 
 
