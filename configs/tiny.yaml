@@ -38,3 +38,7 @@ model:
     pixel_layers: 1
     pixel_ffn_dim: 16
     mask_dim: 8
+augment:
+  gt_sampling:
+    # a small database: the default casts 200 streamed scenes at every start of a run
+    database_frames: 8

@@ -61,6 +61,13 @@ def run_dir(runs: Path, row: str, seed: int) -> Path:
     return runs / f"{row}_s{seed}"
 
 
+def shown(path: Path) -> str:
+    """``path`` relative to the repository where it lies inside it: JSON that reads the same on
+    every checkout."""
+    path = path.resolve()
+    return str(path.relative_to(REPO) if path.is_relative_to(REPO) else path)
+
+
 def train_command(args: argparse.Namespace, row: str, seed: int) -> list[str]:
     overrides = [
         *ROWS[row][0],
@@ -73,8 +80,8 @@ def train_command(args: argparse.Namespace, row: str, seed: int) -> list[str]:
     ]
     sets = [item for o in overrides for item in ("--set", o)]
     return [
-        sys.executable, "-m", "cowin", "train", "--config", str(args.config),
-        "--data", "synthetic", "--out", str(run_dir(args.runs, row, seed)), "--no-progress",
+        sys.executable, "-m", "cowin", "train", "--config", shown(args.config),
+        "--data", "synthetic", "--out", shown(run_dir(args.runs, row, seed)), "--no-progress",
         *sets,
     ]  # fmt: skip
 
@@ -97,7 +104,7 @@ def run_row(args: argparse.Namespace, row: str, seed: int) -> dict | None:
         return None
     if finished(folder, args.steps) is None:
         if (folder / "last.pt").is_file():  # an interrupted run continues where it stopped
-            command = [*command[:4], "--out", str(folder), "--resume", "--no-progress"]
+            command = [*command[:4], "--out", shown(folder), "--resume", "--no-progress"]
         print("+", " ".join(command[1:]), flush=True)
         subprocess.run(command, cwd=REPO, check=True)
     summary = finished(folder, args.steps)
@@ -150,7 +157,7 @@ def main() -> None:
             if result is None:
                 continue
             done = [r for r in done if (r["row"], r["seed"]) != (row, seed)] + [result]
-            record = {"steps": args.steps, "config": str(args.config), "runs": done}
+            record = {"steps": args.steps, "config": shown(args.config), "runs": done}
             args.json.write_text(json.dumps(record, indent=2) + "\n")
             ap50 = result["metrics"].get("mask_ap50", float("nan"))
             print(f"{row} seed {seed}: mask AP50 {ap50:.2f} in {result['seconds'] / 60:.0f} min")

@@ -147,6 +147,7 @@ SCHEDULE_ROWS = {
     "cowin_long_cpu": "../kitti_cpu",
     "baseline_long_cpu": "baseline_cpu",
     "realtime_long_cpu": "../kitti_realtime",
+    "cowin_world_cpu": "../kitti_cpu",  # the long row's recipe, trained on the new world
 }
 
 
