@@ -1,6 +1,7 @@
 """Speed and memory of the synthetic LiDAR: a benchmark, not a test.
 
-    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python -m benchmarks.bench_synth [--scans 100] [--json PATH]
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python -m benchmarks.bench_synth [--scans 100]
+        [--json PATH]
 
 In this process (one core) it prints: scans/s and rays/s of the ray cast alone (with the noise
 and the motion distortion) over ``CAST_SCENES`` scenes of different layouts; of single-scan

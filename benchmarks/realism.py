@@ -14,7 +14,6 @@ import time
 from pathlib import Path
 
 from benchmarks.harness import REAL, begin, options, write_json
-
 from cowin.data.synth.realism import (
     markdown_table,
     real_kitti_frames,

@@ -50,6 +50,14 @@ MODELS = (
         "Co-Win real-time (0.5 m cells), 3x schedule (5,400 steps)",
         "configs/results/realtime_long_cpu.yaml",
     ),
+    # issue 26: the new synthetic world. "world" trained on it; "long_newval" is the long row's
+    # checkpoint (trained on the world before it) scored on the new world's val scenes
+    ("world", "Co-Win (full), new world, 5,400 steps", "configs/results/cowin_world_cpu.yaml"),
+    (
+        "long_newval",
+        "Co-Win (full), 5,400 steps on the old world, scored on the new",
+        "configs/results/cowin_long_cpu.yaml",
+    ),
     # the same checkpoints as baseline / cowin, post-processed by the paper's §3.5 alone
     ("baseline_literal", "baseline, literal post-processing", "configs/results/baseline_cpu.yaml"),
     ("cowin_literal", "Co-Win (full), literal post-processing", "configs/kitti_cpu.yaml"),
@@ -78,7 +86,9 @@ def _machine(info: dict) -> str:
 
 
 ALL = tuple(name for name, _, _ in MODELS)
-SHIPPED = "long"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
+SHIPPED = "world"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
+# Rows trained or scored on the new synthetic world (issue 26); every other row is the old world's.
+NEW_WORLD = ("world", "long_newval")
 
 
 # The post-processing of every row, spelled out because a checkpoint carries the postprocess
@@ -526,6 +536,7 @@ def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[st
 SUMMARY_ROWS = (
     "baseline", "baseline_seed1", "afn", "spcn", "ggit", "cowin", "cowin_seed1",
     "masked_attention", "no_cpe", "sim2real", "long", "long_seed1", "baseline_long",
+    "long_newval", "world",
 )  # fmt: skip
 
 
@@ -533,9 +544,10 @@ def summary_table(folder: Path, models: tuple[str, ...] = SUMMARY_ROWS) -> list[
     """Every scored row's headline metrics on synthetic val, KITTI result files and the genuine
     SemanticKITTI scans; a row without its val file is left out."""
     lines = [
-        "| row | mask AP | mask AP50 | mask AP70 | mIoU | KITTI BEV AP R40 moderate, 0.7 / 0.5 "
-        "| footprint IoU, vehicles >= 30 % visible | genuine SemanticKITTI mask AP50 |",
-        "|---" * 8 + "|",
+        "| row | val world | mask AP | mask AP50 | mask AP70 | mIoU "
+        "| KITTI BEV AP R40 moderate, 0.7 / 0.5 | footprint IoU, vehicles >= 30 % visible "
+        "| genuine SemanticKITTI mask AP50 |",
+        "|---" * 9 + "|",
     ]
     for name in models:
         result = _load(folder, f"val_{name}")
@@ -544,9 +556,86 @@ def summary_table(folder: Path, models: tuple[str, ...] = SUMMARY_ROWS) -> list[
         m = result["metrics"]
         bev, sk = kitti_and_real_cells(folder, name)
         label = LABELS[name] + (" (`checkpoints/cowin_synthetic.pt`)" if name == SHIPPED else "")
+        world = "new" if name in NEW_WORLD else "old"
         lines.append(
-            f"| {label} | {_num(m['mask_ap'])} | {_num(m['mask_ap50'])} | {_num(m['mask_ap70'])} "
-            f"| {_num(m['miou'])} | {bev} | {_num(_val_value(result, None), 3)} | {sk} |"
+            f"| {label} | {world} | {_num(m['mask_ap'])} | {_num(m['mask_ap50'])} "
+            f"| {_num(m['mask_ap70'])} | {_num(m['miou'])} | {bev} "
+            f"| {_num(_val_value(result, None), 3)} | {sk} |"
+        )
+    return lines
+
+
+# Issue 26's "done when", each read from the probe JSON of experiments/sim2real.py:
+# (what, probe, key, goal, "min" = at least the goal / "max" = at most)
+WORLD_CHECKS = (
+    ("genuine KITTI: BEV AP50, vehicles >= 10 points", "genuine_kitti", "bev_ap50_min10_points",
+     0.7, "min"),
+    ("genuine KITTI: false positives per frame (score >= 0.5)", "genuine_kitti",
+     "false_positives_per_scan", 2.0, "max"),
+    ("genuine KITTI: median yaw error of matched cars (deg)", "genuine_kitti",
+     "median_yaw_error_deg", 5.0, "max"),
+    ("genuine KITTI: cars at BEV IoU >= 0.7", "genuine_kitti", "vehicles_at_iou70", 1, "min"),
+    ("genuine SemanticKITTI: false positives per scan", "genuine_semantickitti",
+     "false_positives_per_scan", 3.0, "max"),
+    ("genuine SemanticKITTI: centre recall (2 m)", "genuine_semantickitti", "centre_recall_2m",
+     0.8, "min"),
+    ("each vehicle turned 30 deg: recall of the unturned", "turned_vehicles", "30deg.of_unturned",
+     0.9, "min"),
+    ("a lone vehicle: recall of the same among others", "isolation", "lone_of_all", 0.8, "min"),
+    ("genuine KITTI cars in an empty synthetic street: found (IoU 0.5) of 12",
+     "genuine_cars_in_synthetic_street", "found_iou50", 9, "min"),
+)  # fmt: skip
+# (column title, probe JSON name): the shipped model before the new world and after it
+WORLD_PROBES = (("old world's weights", "old_world"), ("new world's weights", "world"))
+
+
+def _probe_value(result: dict | None, probe: str, key: str) -> float | None:
+    value = None if result is None else result["probes"].get(probe)
+    for part in key.split("."):
+        value = value.get(part) if isinstance(value, dict) else None
+    return value
+
+
+def world_table(folder: Path, columns: tuple[tuple[str, str], ...] = WORLD_PROBES) -> list[str]:
+    """Issue 26's targets for the shipped model, before and after the new world, from
+    ``docs/results/sim2real_probes_NAME.json``."""
+    found = [(title, _load(folder, f"sim2real_probes_{name}")) for title, name in columns]
+    lines = [
+        "| target | goal | " + " | ".join(f"{title} | verdict" for title, _ in found) + " |",
+        "|---|---|" + "---|---|" * len(found),
+    ]
+    for what, probe, key, goal, sense in WORLD_CHECKS:
+        cells = []
+        for _, result in found:
+            value = _probe_value(result, probe, key)
+            ok = None if value is None else (value >= goal if sense == "min" else value <= goal)
+            text = "not run" if result is None else _num(value, 2)
+            cells.append(f"{text} | {'n/a' if ok is None else ('met' if ok else 'missed')}")
+        lines.append(f"| {what} | {'>=' if sense == 'min' else '<='} {goal} | "
+                     + " | ".join(cells) + " |")  # fmt: skip
+    return lines
+
+
+def study_table(folder: Path, name: str = "study") -> list[str]:
+    """The convergence study of experiments/study.py (``docs/results/study.json``): one line per
+    row and seed, in the order they finished, the recipe's row first."""
+    study = _load(folder, name)
+    if study is None or not study["runs"]:
+        return ["not run"]
+    runs = sorted(study["runs"], key=lambda r: r["row"] != "recipe")  # stable: finished order
+    lines = [
+        "| row | what it changes | seed | mask AP50 | mask AP70 | mask AP | mask AP50, vehicles "
+        ">= 5 points | periodic val AP50 by step | wall time | machine |",
+        "|---" * 10 + "|",
+    ]
+    for run in runs:
+        m = run["metrics"]
+        changes = ", ".join(f"`{c}`" for c in run["changes"]) or "(none: the recipe)"
+        curve = ", ".join(f"{v['step']}: {_num(v['mask_ap50'])}" for v in run["validation"])
+        lines.append(
+            f"| {run['row']} | {changes} | {run['seed']} | {_num(m['mask_ap50'])} "
+            f"| {_num(m['mask_ap70'])} | {_num(m['mask_ap'])} | {_num(m.get('mask_ap50_min5'))} "
+            f"| {curve} | {run['seconds'] / 60:.0f} min | {_machine(run['machine'])} |"
         )
     return lines
 
@@ -561,6 +650,8 @@ CURVE_PANELS = (
     ),
     ("seeds 0 and 1", ("baseline", "baseline_seed1", "cowin", "cowin_seed1", "long", "long_seed1")),
     ("real-time config (0.5 m cells) vs main", ("cowin", "realtime", "long", "realtime_long")),
+    # the same recipe on the two worlds: each validated on its own world's val scenes
+    ("the old world and the new (each on its own val)", ("long", "world")),
 )
 CURVE_STYLE = {  # name: (legend label, colour, line style)
     "baseline": ("baseline", "C1", "-"),
@@ -578,6 +669,7 @@ CURVE_STYLE = {  # name: (legend label, colour, line style)
     "sim2real": ("Co-Win, sim-to-real augmentation", "C3", "-"),
     "realtime": ("real-time", "C2", "-"),
     "realtime_long": ("real-time, 5,400 steps", "darkgreen", "-"),
+    "world": ("Co-Win, 5,400 steps, new world", "crimson", "-"),
 }
 LOSS_WINDOW = 5  # log points (every 50 steps) in the loss's moving mean: 250 steps
 CURVES_NOTE = (
@@ -627,8 +719,9 @@ def _curve_panel(loss_ax, ap_ax, folder: Path, title: str, names: tuple[str, ...
     for ax in (loss_ax, ap_ax):
         ax.grid(alpha=0.3)
         ax.tick_params(labelsize=8)
-    ap_ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2,
-                 frameon=False)  # fmt: skip
+    if ap_ax.get_legend_handles_labels()[0]:  # a panel none of whose runs exists has no key
+        ap_ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2,
+                     frameon=False)  # fmt: skip
 
 
 def plot_curves(folder: Path, out: Path) -> bool:
@@ -710,6 +803,12 @@ def write_report(folder: Path, page: Path) -> None:
         waymo="\n".join(waymo_table(folder)),
         finetune="\n".join(finetune_table(folder)),
         waymo_long="\n".join(waymo_table(folder, "long", "waymo_long")),
+        world_training="\n".join(training_table(folder, ("world",))),
+        world_val="\n".join(val_table(folder, NEW_WORLD)),
+        world_real_kitti="\n".join(kitti_table(folder, "real", ("long", "world"))),
+        world_real_masks="\n".join(real_masks_table(folder, ("long", "world"))),
+        world_targets="\n".join(world_table(folder)),
+        study="\n".join(study_table(folder)),
         curves_png="![learning curves](results/curves.png)" if curves else "(no run yet)",
         completion_png="![footprint IoU against visibility](results/completion.png)"
         if completion
@@ -735,6 +834,7 @@ def write_report(folder: Path, page: Path) -> None:
             completion="\n".join(completion_table(folder, main)),
             real_kitti="\n".join(kitti_table(folder, "real", main)),
             real_masks="\n".join(real_masks_table(folder, main)),
+            world_targets="\n".join(world_table(folder)),
         )
     )
     print(f"wrote {card}")

@@ -187,13 +187,15 @@ def test_summary_table_heads_the_page(report, tmp_path: Path) -> None:
              (("0.7", 4.125), ("0.5", 34.875))}  # fmt: skip
     (tmp_path / "kitti_cowin.json").write_text(json.dumps(kitti))
     lines = report.summary_table(tmp_path)
-    row = "| Co-Win (full) | 1.0 | 31.2 | 6.0 | 60.0 | 4.12 / 34.88 | 0.438 | n/a |"
+    row = "| Co-Win (full) | old | 1.0 | 31.2 | 6.0 | 60.0 | 4.12 / 34.88 | 0.438 | n/a |"
     assert lines[2:] == [row]  # the only row with a val file
+    (tmp_path / f"val_{report.NEW_WORLD[0]}.json").write_text(json.dumps(_val(1.0, 2.0, 0.5)))
+    assert report.summary_table(tmp_path)[-1].split(" | ")[1] == "new"  # the world it saw
     (tmp_path / "kitti_cowin.json").unlink()  # the page's KITTI tables need every metric
     page = tmp_path / "results.md"
     report.write_report(tmp_path, page)
     text = page.read_text()
-    first = text.index("| Co-Win (full) | 1.0 | 31.2 |")
+    first = text.index("| Co-Win (full) | old | 1.0 | 31.2 |")
     assert text.index("## Summary") < first < text.index("## Issue 10's targets")
 
 
@@ -255,3 +257,27 @@ def test_finetune_table_reports_before_and_after(report, tmp_path: Path) -> None
     assert "After fine-tuning: KITTI mask AP50 16.6 -> 9.5 (down); KITTI BEV AP at 0.5 0.90 -> " \
            "0.00 (down); the training scans' mask AP50 2.0 -> 83.9 (up)." in lines  # fmt: skip
     assert any(line.startswith("Seed 0, 300 steps of batch 1 in 2.2 min") for line in lines)
+
+
+def test_the_world_targets_read_the_probe_files_and_say_met_or_missed(
+    report, tmp_path: Path
+) -> None:
+    probes = {
+        "genuine_kitti": {"bev_ap50_min10_points": 0.75, "false_positives_per_scan": 2.5,
+                          "median_yaw_error_deg": None, "vehicles_at_iou70": 1},
+        "turned_vehicles": {"30deg": {"of_unturned": 0.95}},
+    }  # fmt: skip
+    (tmp_path / "sim2real_probes_world.json").write_text(json.dumps({"probes": probes}))
+    lines = report.world_table(tmp_path)
+    assert lines[0] == (
+        "| target | goal | old world's weights | verdict | new world's weights | verdict |"
+    )
+    rows = {line.split(" | ")[0][2:]: line.split(" | ")[2:] for line in lines[2:]}
+    kitti_ap, kitti_fp, yaw = (f"genuine KITTI: {what}" for what in (
+        "BEV AP50, vehicles >= 10 points", "false positives per frame (score >= 0.5)",
+        "median yaw error of matched cars (deg)"))  # fmt: skip
+    assert rows[kitti_ap] == ["not run", "n/a", "0.75", "met |"]  # no old-world file here
+    assert rows[kitti_fp][2:] == ["2.50", "missed |"]  # at most 2: missed
+    assert rows[yaw][2:] == ["n/a", "n/a |"]  # no value: no verdict
+    assert rows["each vehicle turned 30 deg: recall of the unturned"][2:] == ["0.95", "met |"]
+    assert rows["a lone vehicle: recall of the same among others"][2:] == ["n/a", "n/a |"]

@@ -16,7 +16,8 @@ def test_asked_for_a_bar_of_the_frames(tiny_checkpoint: Path) -> None:
     result = evaluate(tiny_checkpoint, "--progress")
     assert result.exit_code == 0, result.output
     last = result.stderr.split("\r")[-1].strip()  # the bar's final state, left on its line
-    assert last.startswith("evaluate: 100%") and "2/2 [" in last and "scan/s]" in last
+    assert last.startswith("evaluate: 100%") and "2/2 [" in last
+    assert "scan/s]" in last or "s/scan]" in last  # tqdm turns the rate round below 1 scan/s
     assert "evaluate:" not in result.stdout  # the table stays clean
 
 
