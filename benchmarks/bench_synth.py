@@ -86,8 +86,8 @@ def bench_training_stream(scenes: int) -> dict[str, float]:
     start, clock, points = time.perf_counter(), time.process_time(), 0
     for index in range(scenes):
         points += len(next(generate_sequence(0, index, 1)).frame.points)
-    return report("1-scan scenes", scenes, time.perf_counter() - start, time.process_time() - clock,
-           points / scenes)  # fmt: skip
+    wall, cpu = time.perf_counter() - start, time.process_time() - clock
+    return report("1-scan scenes", scenes, wall, cpu, points / scenes)
 
 
 def bench_pipeline(scans: int, out: Path) -> dict[str, object]:

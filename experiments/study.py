@@ -11,6 +11,9 @@ periodic validations, the wall time, the machine and the command.
     python -m experiments.study --list
     python -m experiments.study --rows all --seeds 0,1 --collect   # the JSON of the finished runs
 
+``--collect`` writes each run's command from its own options: give it the ``--threads`` (and
+``--steps``, ``--set``) the runs were started with.
+
 Two studies may run side by side on the two cores (``--threads 1``, each its own ``--json``);
 ``--collect`` then writes one JSON from every finished run folder, training nothing.
 """
@@ -123,7 +126,7 @@ def run_row(args: argparse.Namespace, row: str, seed: int) -> dict | None:
         "validation": validation,
         "seconds": summary["seconds"],
         "machine": summary["machine"],
-        "command": " ".join(command[1:]),
+        "command": " ".join(["python", *command[1:]]),
     }
 
 

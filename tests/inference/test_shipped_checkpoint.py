@@ -33,9 +33,10 @@ def test_it_loads_and_predicts_a_scan():
 @pytest.mark.slow
 @pytest.mark.xfail(
     strict=True,
-    reason="measured 2026-12-22 (benchmarks/bench_bf16_parity.py, docs/benchmarks/): on the "
-    "shipped 5,400-step checkpoint 92 of 278 fp32 detections on 8 scans have no bf16 partner at "
-    "mask IoU >= 0.95; fp32 with 0.1 % BEV noise: 3. Strict: a passing checkpoint drops this.",
+    reason="bf16 moves the trained masks past mask IoU 0.95 on some detections (the checkpoint "
+    "shipped before the new world: 92 of 278 fp32 detections on 8 scans without a partner, "
+    "benchmarks/bench_bf16_parity.py, docs/benchmarks/); the new world's checkpoint fails it "
+    "too. Strict: a passing checkpoint drops this.",
 )
 def test_bf16_detections_match_fp32(monkeypatch: pytest.MonkeyPatch):
     """Issue 11: the trained checkpoint under bf16 autocast finds what it finds in fp32 (the same

@@ -1,7 +1,8 @@
 """``slow``: the tiny config learns two synthetic frames (issue 8's overfit check).
 
-Two streamed synthetic scans (7 vehicles in a 12.8 m x 12.8 m window at 0.4 m cells), no
-augmentation, 500 AdamW steps of batch 2 (about 2.5 minutes on 2 CPU cores); then the real
+Two streamed synthetic scans (5 vehicles in a 12.8 m x 12.8 m window at 0.4 m cells: a crowded
+street of the world, training seed 2, since its usual density leaves so small a window nearly
+empty), no augmentation, 500 AdamW steps of batch 2 (about 2.5 minutes on 2 CPU cores); then the real
 post-processing and the COCO mask AP of `cowin evaluate checkpoint` on those same frames.
 """
 
@@ -18,6 +19,8 @@ pytestmark = pytest.mark.slow
 def test_tiny_model_overfits_two_frames(tmp_path: Path, small_config) -> None:
     cfg = small_config(
         "data.synthetic.train_scenes=2",
+        "data.synthetic.seed=2",
+        "data.synthetic.world.vehicles_mean=25.0",
         "augment.enabled=false",
         "train.steps=500",
         "train.batch_size=2",
