@@ -1,8 +1,8 @@
 """``slow``: the tiny config learns two synthetic frames (issue 8's overfit check).
 
 Two streamed synthetic scans (5 vehicles in a 12.8 m x 12.8 m window at 0.4 m cells: a crowded
-street of the world, training seed 2, since its usual density leaves so small a window nearly
-empty), no augmentation, 500 AdamW steps of batch 2 (about 2.5 minutes on 2 CPU cores); then the real
+street, training seed 2, since the world's usual density leaves so small a window nearly empty),
+no augmentation, 500 AdamW steps of batch 2 (about 2.5 minutes on 2 CPU cores); then the real
 post-processing and the COCO mask AP of `cowin evaluate checkpoint` on those same frames.
 """
 
