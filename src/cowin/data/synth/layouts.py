@@ -62,6 +62,15 @@ class LayoutWriter:
                 raise CowinError(limit.message.format(asked=limit.count(job)))
 
 
+def _six_digit_frame_ids(what: str) -> Limit:
+    """The bound of a layout that numbers every frame of the run with 6 digits."""
+    return Limit(
+        count=lambda job: job.scenes * job.scans,
+        most=1_000_000,
+        message=f"{what} have 6 digits: at most 1,000,000 frames",
+    )
+
+
 def _scenes(job: "GenerateJob") -> int:
     return job.scenes
 
@@ -129,13 +138,7 @@ LAYOUT_WRITERS: dict[str, LayoutWriter] = {
         scenes_option="--scenes",
         scans_option="--scans-per-sequence",
         default_scans=1,
-        limits=(
-            Limit(
-                count=lambda job: job.scenes * job.scans,
-                most=1_000_000,
-                message="KITTI frame ids have 6 digits: at most 1,000,000 frames",
-            ),
-        ),
+        limits=(_six_digit_frame_ids("KITTI frame ids"),),
         write_scene=_kitti_scene,
         finish=_kitti_finish,
     ),
@@ -144,13 +147,7 @@ LAYOUT_WRITERS: dict[str, LayoutWriter] = {
         scenes_option="--scenes",
         scans_option="--scans-per-sequence",
         default_scans=1,
-        limits=(
-            Limit(
-                count=lambda job: job.scenes * job.scans,
-                most=1_000_000,
-                message="the frame ids have 6 digits: at most 1,000,000 frames",
-            ),
-        ),
+        limits=(_six_digit_frame_ids("the frame ids"),),
         write_scene=_custom_scene,
         finish=_kitti_finish,  # the same ImageSets: the first half of the scenes train
     ),
