@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from cowin.files import relative_inside
+
 REPO = Path(__file__).resolve().parents[1]
 # The genuine samples: $COWIN_REAL_DATA, as the tests read them, else ../shared/data/real.
 REAL = Path(os.environ.get("COWIN_REAL_DATA") or REPO.parent / "shared" / "data" / "real")
@@ -166,10 +168,8 @@ def ring_scan(count: int = 120_000) -> Any:
 
 
 def shown(path: str | Path) -> str:
-    """``path`` relative to the repository where it lies inside it (JSON that reads the same on
-    every checkout), else as given."""
-    resolved = Path(path).resolve()
-    return str(resolved.relative_to(REPO) if resolved.is_relative_to(REPO) else path)
+    """``path`` as a benchmark's JSON writes it: relative to the repository where it lies inside."""
+    return relative_inside(path, REPO)
 
 
 def write_json(args: argparse.Namespace, record: dict[str, Any], *, torch: bool = True) -> None:

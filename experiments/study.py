@@ -24,6 +24,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+from cowin.files import relative_inside
+
 REPO = Path(__file__).resolve().parents[1]
 CONFIG = REPO / "configs" / "kitti_cpu.yaml"
 
@@ -65,10 +67,8 @@ def run_dir(runs: Path, row: str, seed: int) -> Path:
 
 
 def shown(path: Path) -> str:
-    """``path`` relative to the repository where it lies inside it: JSON that reads the same on
-    every checkout."""
-    path = path.resolve()
-    return str(path.relative_to(REPO) if path.is_relative_to(REPO) else path)
+    """``path`` as the study's JSON writes it: relative to the repository where it lies inside."""
+    return relative_inside(path, REPO)
 
 
 def train_command(args: argparse.Namespace, row: str, seed: int) -> list[str]:

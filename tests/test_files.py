@@ -22,6 +22,7 @@ from cowin.files import (
     MAX_CONFIG_BYTES,
     check_file,
     read_text,
+    relative_inside,
     require_finished,
     write_atomic,
     write_marker,
@@ -159,3 +160,13 @@ def test_unfinished_marker_is_refused(tmp_path: Path) -> None:
         require_finished(tmp_path)
     os.remove(tmp_path / "cowin-generate.json")
     require_finished(tmp_path)  # a real dataset has no marker
+
+
+def test_relative_inside_shortens_only_paths_under_the_root(tmp_path: Path) -> None:
+    root = tmp_path / "repo"
+    (root / "docs").mkdir(parents=True)
+    assert relative_inside(root / "docs" / "a.json", root) == "docs/a.json"
+    assert relative_inside(root / ".." / "repo" / "b.json", root) == "b.json"  # resolved first
+    outside = tmp_path / "elsewhere" / "c.json"
+    assert relative_inside(outside, root) == str(outside)  # as given
+    assert relative_inside("relative/d.json", root) == "relative/d.json"  # the cwd is not the root

@@ -30,6 +30,13 @@ MAX_BINARY_BYTES = 1024 * MIB
 GENERATE_MARKER = "cowin-generate.json"  # written first (unfinished) and last (finished)
 
 
+def relative_inside(path: str | Path, root: str | Path) -> str:
+    """``path`` relative to ``root`` where it lies inside it, else as given: a path written into a
+    JSON record reads the same on every checkout of the repository."""
+    resolved, base = Path(path).resolve(), Path(root).resolve()
+    return str(resolved.relative_to(base) if resolved.is_relative_to(base) else path)
+
+
 def _reason(err: OSError) -> str:
     """One line from an OSError (its strerror, else its class name)."""
     return (err.strerror or type(err).__name__).splitlines()[0]

@@ -1,5 +1,5 @@
-"""A tiny mask decoder and its inputs, for the accelerators' tests (query selection, denoising):
-the sizes of test_mask_decoder.py's."""
+"""A tiny mask decoder and its inputs, shared by the decoder's tests (test_mask_decoder.py and the
+accelerators' tests: query selection, denoising) through the ``tiny`` fixture."""
 
 import dataclasses
 from types import SimpleNamespace
@@ -41,14 +41,17 @@ def inputs(batch: int = 2, size: int = 32, seed: int = 0):
     )
 
 
-def build(seed: int = 0, **changes) -> MaskDecoder:
-    """The tiny decoder with ``changes`` to its config, initialised under ``seed``."""
+def build(seed: int = 0, ggit_dim: int | None = GGIT_DIM, **changes) -> MaskDecoder:
+    """The tiny decoder with ``changes`` to its config, initialised under ``seed``; ``ggit_dim``
+    None builds it for a model without GGIT tokens."""
     torch.manual_seed(seed)
-    return MaskDecoder(dataclasses.replace(TINY, **changes), SPECS, BEV_CHANNELS, GGIT_DIM,
+    return MaskDecoder(dataclasses.replace(TINY, **changes), SPECS, BEV_CHANNELS, ggit_dim,
                        NUM_CLASSES)  # fmt: skip
 
 
 @pytest.fixture
 def tiny() -> SimpleNamespace:
-    """``tiny.build(**changes)``, ``tiny.inputs(...)``, ``tiny.cfg``, ``tiny.num_classes``."""
-    return SimpleNamespace(cfg=TINY, build=build, inputs=inputs, num_classes=NUM_CLASSES)
+    """``tiny.build(**changes)``, ``tiny.inputs(...)``, ``tiny.cfg``, ``tiny.specs``,
+    ``tiny.bev_channels``, ``tiny.num_classes``."""
+    return SimpleNamespace(cfg=TINY, build=build, inputs=inputs, specs=SPECS,
+                           bev_channels=BEV_CHANNELS, num_classes=NUM_CLASSES)  # fmt: skip

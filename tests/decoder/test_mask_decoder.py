@@ -1,72 +1,34 @@
 # ruff: noqa: N806  (STYLE.md 3.2: single capitals are dimension sizes from the glossary)
 """Mask decoder contract: shapes, aux outputs, masked attention, GGIT, gradients, config checks."""
 
-import dataclasses
-
 import pytest
 import torch
 import torch.nn.functional as F
 
-from cowin.decoder import DecoderConfig, MaskDecoder
 from cowin.decoder.heads import attention_keep, mask_logits
 from cowin.decoder.pixel_decoder import split_levels
 from cowin.decoder.transformer import MultiHeadAttention
 from cowin.errors import ConfigError
-from cowin.structures import FeatureSpec
-
-SPECS = tuple(FeatureSpec(channels=c, stride=s) for c, s in [(8, 2), (16, 4), (32, 8), (64, 16)])
-TINY = DecoderConfig(
-    num_queries=5,
-    hidden_dim=32,
-    heads=4,
-    ffn_dim=64,
-    layers=3,
-    pixel_dim=16,
-    pixel_heads=4,
-    pixel_points=2,
-    pixel_layers=1,
-    pixel_ffn_dim=32,
-    mask_dim=8,
-)
-BEV_CHANNELS, GGIT_DIM, NUM_CLASSES = 6, 12, 2
 
 
-def inputs(batch: int = 2, size: int = 32, seed: int = 0):
-    gen = torch.Generator().manual_seed(seed)
-    features = [
-        torch.randn(batch, s.channels, size // s.stride, size // s.stride, generator=gen)
-        for s in SPECS
-    ]
-    return (
-        features,
-        torch.randn(batch, BEV_CHANNELS, size, size, generator=gen),
-        torch.randn(batch, 3, GGIT_DIM, generator=gen),
-    )
-
-
-def build(cfg: DecoderConfig = TINY, ggit_dim: int | None = GGIT_DIM, seed: int = 0) -> MaskDecoder:
-    torch.manual_seed(seed)
-    return MaskDecoder(cfg, SPECS, BEV_CHANNELS, ggit_dim, NUM_CLASSES)
-
-
-def test_shapes_and_aux_in_training():
-    features, bev, ggit = inputs()
-    preds = build().train()(features, bev, ggit)
-    assert preds.class_logits.shape == (2, 5, NUM_CLASSES + 1)
-    assert preds.mask_embedding.shape == (2, 5, TINY.mask_dim)
-    assert preds.pixel_embedding.shape == (2, TINY.mask_dim, 32, 32)
+def test_shapes_and_aux_in_training(tiny):
+    features, bev, ggit = tiny.inputs()
+    preds = tiny.build().train()(features, bev, ggit)
+    assert preds.class_logits.shape == (2, 5, tiny.num_classes + 1)
+    assert preds.mask_embedding.shape == (2, 5, tiny.cfg.mask_dim)
+    assert preds.pixel_embedding.shape == (2, tiny.cfg.mask_dim, 32, 32)
     assert preds.mask_logits.shape == (2, 5, 32, 32)
-    assert len(preds.aux) == TINY.layers  # the initial queries' + every layer's but the last
+    assert len(preds.aux) == tiny.cfg.layers  # the initial queries' + every layer's but the last
     assert preds.layers == [*preds.aux, preds]
     for aux in preds.aux:
         assert aux.pixel_embedding is preds.pixel_embedding and not aux.aux  # shared, not copied
         assert aux.mask_embedding.shape == preds.mask_embedding.shape
 
 
-def test_mask_logits_are_the_embeddings_product():
-    features, bev, ggit = inputs()
+def test_mask_logits_are_the_embeddings_product(tiny):
+    features, bev, ggit = tiny.inputs()
     with torch.no_grad():
-        preds = build().eval()(features, bev, ggit)
+        preds = tiny.build().eval()(features, bev, ggit)
     embedding, pixel = preds.mask_embedding, preds.pixel_embedding
     explicit = torch.zeros(2, 5, 32, 32)
     for b in range(2):
@@ -75,9 +37,9 @@ def test_mask_logits_are_the_embeddings_product():
     torch.testing.assert_close(preds.mask_logits, explicit, atol=1e-5, rtol=1e-5)
 
 
-def test_aux_predictions_are_the_heads_on_each_layers_queries():
-    features, bev, ggit = inputs()
-    decoder = build().train()
+def test_aux_predictions_are_the_heads_on_each_layers_queries(tiny):
+    features, bev, ggit = tiny.inputs()
+    decoder = tiny.build().train()
     outputs = []
     for layer in decoder.layers:
         layer.register_forward_hook(lambda module, args, out: outputs.append(out))
@@ -85,40 +47,40 @@ def test_aux_predictions_are_the_heads_on_each_layers_queries():
         preds = decoder(features, bev, ggit)
         initial = decoder.query_feat[None].expand(2, -1, -1)
         expected = [decoder.heads(q) for q in [initial, *outputs]]  # before layer 1, after each
-    assert len(outputs) == TINY.layers
+    assert len(outputs) == tiny.cfg.layers
     for got, (class_logits, mask_embedding) in zip(preds.layers, expected, strict=True):
         torch.testing.assert_close(got.class_logits, class_logits)
         torch.testing.assert_close(got.mask_embedding, mask_embedding)
 
 
-def test_eval_skips_aux_unless_asked_and_the_initial_queries_are_optional():
-    features, bev, ggit = inputs()
+def test_eval_skips_aux_unless_asked_and_the_initial_queries_are_optional(tiny):
+    features, bev, ggit = tiny.inputs()
     with torch.no_grad():
-        plain = build().eval()(features, bev, ggit)
-        with_aux = build(dataclasses.replace(TINY, aux_in_eval=True)).eval()(features, bev, ggit)
-        no_initial = dataclasses.replace(TINY, aux_in_eval=True, supervise_initial_queries=False)
-        layers_only = build(no_initial).eval()(features, bev, ggit)
-    assert plain.aux == [] and len(with_aux.aux) == TINY.layers
+        plain = tiny.build().eval()(features, bev, ggit)
+        with_aux = tiny.build(aux_in_eval=True).eval()(features, bev, ggit)
+        no_initial = tiny.build(aux_in_eval=True, supervise_initial_queries=False)
+        layers_only = no_initial.eval()(features, bev, ggit)
+    assert plain.aux == [] and len(with_aux.aux) == tiny.cfg.layers
     torch.testing.assert_close(plain.mask_logits, with_aux.mask_logits)
-    assert len(layers_only.aux) == TINY.layers - 1
+    assert len(layers_only.aux) == tiny.cfg.layers - 1
     for got, expected in zip(layers_only.aux, with_aux.aux[1:], strict=True):
         torch.testing.assert_close(got.class_logits, expected.class_logits)
 
 
-def test_non_square_map_and_backbone_strides_in_deformable_levels():
-    cfg = dataclasses.replace(TINY, deform_strides=(4, 8, 16))
+def test_non_square_map_and_backbone_strides_in_deformable_levels(tiny):
     gen = torch.Generator().manual_seed(0)
     Y, X = 48, 32
     features = [
-        torch.randn(1, s.channels, Y // s.stride, X // s.stride, generator=gen) for s in SPECS
+        torch.randn(1, s.channels, Y // s.stride, X // s.stride, generator=gen) for s in tiny.specs
     ]
-    preds = build(cfg).eval()(features, torch.randn(1, BEV_CHANNELS, Y, X), None)
+    decoder = tiny.build(deform_strides=(4, 8, 16)).eval()
+    preds = decoder(features, torch.randn(1, tiny.bev_channels, Y, X), None)
     assert preds.mask_logits.shape == (1, 5, Y, X)
 
 
-def test_every_parameter_gets_a_gradient_including_ggit_and_masked_attention():
-    features, bev, ggit = inputs()
-    decoder = build(dataclasses.replace(TINY, masked_attention=True)).train()
+def test_every_parameter_gets_a_gradient_including_ggit_and_masked_attention(tiny):
+    features, bev, ggit = tiny.inputs()
+    decoder = tiny.build(masked_attention=True).train()
     with torch.no_grad():  # Deformable DETR zero-inits these, which blocks the position's gradient
         for layer in decoder.pixel_decoder.layers:
             layer.attn.sampling_offsets.weight.normal_(std=0.1)
@@ -130,42 +92,42 @@ def test_every_parameter_gets_a_gradient_including_ggit_and_masked_attention():
     assert missing == []
 
 
-def test_deterministic_under_a_seed():
-    features, bev, ggit = inputs()
+def test_deterministic_under_a_seed(tiny):
+    features, bev, ggit = tiny.inputs()
     with torch.no_grad():
-        first = build(seed=3).eval()(features, bev, ggit)
-        second = build(seed=3).eval()(features, bev, ggit)
-        other = build(seed=4).eval()(features, bev, ggit)
+        first = tiny.build(seed=3).eval()(features, bev, ggit)
+        second = tiny.build(seed=3).eval()(features, bev, ggit)
+        other = tiny.build(seed=4).eval()(features, bev, ggit)
     assert torch.equal(first.mask_logits, second.mask_logits)
     assert torch.equal(first.class_logits, second.class_logits)
     assert not torch.equal(first.class_logits, other.class_logits)
 
 
-def test_ggit_is_used_when_given_and_absent_without_it():
-    features, bev, ggit = inputs()
-    decoder = build().eval()
+def test_ggit_is_used_when_given_and_absent_without_it(tiny):
+    features, bev, ggit = tiny.inputs()
+    decoder = tiny.build().eval()
     with torch.no_grad():
         a = decoder(features, bev, ggit).class_logits
         b = decoder(features, bev, ggit + 1.0).class_logits
     assert not torch.allclose(a, b)
-    no_ggit = build(dataclasses.replace(TINY, use_ggit=False))
+    no_ggit = tiny.build(use_ggit=False)
     assert not any("ggit" in name for name, _ in no_ggit.named_parameters())
-    assert not any("ggit" in name for name, _ in build(ggit_dim=None).named_parameters())
+    assert not any("ggit" in name for name, _ in tiny.build(ggit_dim=None).named_parameters())
 
 
-def test_empty_bev_gives_finite_outputs():
-    features, bev, ggit = inputs()
+def test_empty_bev_gives_finite_outputs(tiny):
+    features, bev, ggit = tiny.inputs()
     zeros = [torch.zeros_like(f) for f in features]
-    for cfg in (TINY, dataclasses.replace(TINY, masked_attention=True)):
-        preds = build(cfg).train()(zeros, torch.zeros_like(bev), torch.zeros_like(ggit))
+    for changes in ({}, {"masked_attention": True}):
+        preds = tiny.build(**changes).train()(zeros, torch.zeros_like(bev), torch.zeros_like(ggit))
         assert all(torch.isfinite(p.mask_logits).all() for p in [preds, *preds.aux])
 
 
-def test_masked_attention_changes_the_result_with_the_same_weights():
-    features, bev, ggit = inputs(size=64)
-    cfg = dataclasses.replace(TINY, deform_strides=(4, 8, 16))
-    plain = build(cfg).eval()
-    masked = build(dataclasses.replace(cfg, masked_attention=True)).eval()
+def test_masked_attention_changes_the_result_with_the_same_weights(tiny):
+    features, bev, ggit = tiny.inputs(size=64)
+    strides = {"deform_strides": (4, 8, 16)}
+    plain = tiny.build(**strides).eval()
+    masked = tiny.build(**strides, masked_attention=True).eval()
     masked.load_state_dict(plain.state_dict())
     with torch.no_grad():
         memory, pixel = masked.pixel_decoder(features, bev)
@@ -228,6 +190,6 @@ def test_split_levels():
         ({"deform_strides": ()}, "deform_strides"),
     ],
 )
-def test_impossible_configs_are_rejected(change, message):
+def test_impossible_configs_are_rejected(change, message, tiny):
     with pytest.raises(ConfigError, match=message):
-        build(dataclasses.replace(TINY, **change))
+        tiny.build(**change)
