@@ -54,6 +54,11 @@ MODELS = (
     # checkpoint (trained on the world before it) scored on the new world's val scenes
     ("world", "Co-Win (full), new world, 5,400 steps", "configs/results/cowin_world_cpu.yaml"),
     (
+        "baseline_world",
+        "PointPillars + ResNet-50 (baseline), new world, 5,400 steps",
+        "configs/results/baseline_world_cpu.yaml",
+    ),
+    (
         "long_newval",
         "Co-Win (full), 5,400 steps on the old world, scored on the new",
         "configs/results/cowin_long_cpu.yaml",
@@ -88,7 +93,7 @@ def _machine(info: dict) -> str:
 ALL = tuple(name for name, _, _ in MODELS)
 SHIPPED = "world"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
 # Rows trained or scored on the new synthetic world (issue 26); every other row is the old world's.
-NEW_WORLD = ("world", "long_newval")
+NEW_WORLD = ("world", "baseline_world", "long_newval")
 
 
 # The post-processing of every row, spelled out because a checkpoint carries the postprocess
@@ -494,15 +499,24 @@ def realtime_table(folder: Path, pairs: tuple[tuple[str, ...], ...] = REALTIME_P
     return lines
 
 
+def _kitti_bev(folder: Path, name: str, overlap: str) -> float | None:
+    """A row's KITTI BEV AP (R40, moderate) on synthetic val at an overlap, from kitti_NAME.json."""
+    result = _load(folder, f"kitti_{name}")
+    return None if result is None else result[f"overlap_{overlap}"]["bev"]["R40"][1]
+
+
+def _real_ap50(folder: Path, name: str) -> float | None:
+    """A row's mask AP50 on the genuine SemanticKITTI scans, from real_NAME.json."""
+    result = _load(folder, f"real_{name}")
+    return None if result is None else result["semantickitti_masks"]["overall"]["AP50"]
+
+
 def kitti_and_real_cells(folder: Path, name: str) -> tuple[str, str]:
     """A row's KITTI BEV AP (R40, moderate) at 0.7 / 0.5 on synthetic val and its genuine
     SemanticKITTI mask AP50, as table cells ("n/a" where the file does not exist)."""
-    kitti, real = _load(folder, f"kitti_{name}"), _load(folder, f"real_{name}")
-    bev = "n/a" if kitti is None else " / ".join(
-        _num(kitti[f"overlap_{o}"]["bev"]["R40"][1], 2) for o in ("0.7", "0.5")
-    )  # fmt: skip
-    sk = "n/a" if real is None else _num(real["semantickitti_masks"]["overall"]["AP50"])
-    return bev, sk
+    bevs = [_kitti_bev(folder, name, overlap) for overlap in ("0.7", "0.5")]
+    bev = "n/a" if None in bevs else " / ".join(_num(value, 2) for value in bevs)
+    return bev, _num(_real_ap50(folder, name))
 
 
 def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[str]:
@@ -536,7 +550,7 @@ def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[st
 SUMMARY_ROWS = (
     "baseline", "baseline_seed1", "afn", "spcn", "ggit", "cowin", "cowin_seed1",
     "masked_attention", "no_cpe", "sim2real", "long", "long_seed1", "baseline_long",
-    "long_newval", "world",
+    "long_newval", "world", "baseline_world",
 )  # fmt: skip
 
 
@@ -562,6 +576,34 @@ def summary_table(folder: Path, models: tuple[str, ...] = SUMMARY_ROWS) -> list[
             f"| {_num(m['mask_ap70'])} | {_num(m['miou'])} | {bev} "
             f"| {_num(_val_value(result, None), 3)} | {sk} |"
         )
+    return lines
+
+
+WORLD_PAIR = ("world", "baseline_world")  # Co-Win and the baseline, one recipe, the new world
+
+
+def margin_table(folder: Path, first: str, second: str) -> list[str]:
+    """Two rows side by side and their difference, on every score the page has for both; the last
+    line is issue 10's margin target (mask AP70 at least 5 points over the baseline)."""
+    val = {name: _load(folder, f"val_{name}") for name in (first, second)}
+    scores = [(title, lambda n, k=key: _val_value(val[n], k), digits)
+              for title, key, digits in SPREAD_METRICS]  # fmt: skip
+    scores += [
+        ("KITTI BEV AP R40 moderate, 0.7", lambda n: _kitti_bev(folder, n, "0.7"), 2),
+        ("KITTI BEV AP R40 moderate, 0.5", lambda n: _kitti_bev(folder, n, "0.5"), 2),
+        ("genuine SemanticKITTI mask AP50", lambda n: _real_ap50(folder, n), 1),
+    ]
+    lines = [
+        f"| score | {LABELS[first]} | {LABELS[second]} | difference |",
+        "|---|---|---|---|",
+    ]
+    for title, value, digits in scores:
+        a, b = value(first), value(second)
+        gap = None if a is None or b is None else a - b
+        lines.append(f"| {title} | {_num(a, digits)} | {_num(b, digits)} | {_num(gap, digits)} |")
+    a70, b70 = (_val_value(val[n], "mask_ap70") for n in (first, second))
+    gap70 = None if a70 is None or b70 is None else a70 - b70
+    lines.append(f"| target: mask AP70 difference >= 5 | | | {verdict(gap70, 5.0)} |")
     return lines
 
 
@@ -651,7 +693,10 @@ CURVE_PANELS = (
     ("seeds 0 and 1", ("baseline", "baseline_seed1", "cowin", "cowin_seed1", "long", "long_seed1")),
     ("real-time config (0.5 m cells) vs main", ("cowin", "realtime", "long", "realtime_long")),
     # the same recipe on the two worlds: each validated on its own world's val scenes
-    ("the old world and the new (each on its own val)", ("long", "world")),
+    (
+        "the old world and the new (each on its own val)",
+        ("long", "baseline_long", "world", "baseline_world"),
+    ),
 )
 CURVE_STYLE = {  # name: (legend label, colour, line style)
     "baseline": ("baseline", "C1", "-"),
@@ -670,6 +715,7 @@ CURVE_STYLE = {  # name: (legend label, colour, line style)
     "realtime": ("real-time", "C2", "-"),
     "realtime_long": ("real-time, 5,400 steps", "darkgreen", "-"),
     "world": ("Co-Win, 5,400 steps, new world", "crimson", "-"),
+    "baseline_world": ("baseline, 5,400 steps, new world", "darkorange", "-"),
 }
 LOSS_WINDOW = 5  # log points (every 50 steps) in the loss's moving mean: 250 steps
 CURVES_NOTE = (
@@ -803,10 +849,11 @@ def write_report(folder: Path, page: Path) -> None:
         waymo="\n".join(waymo_table(folder)),
         finetune="\n".join(finetune_table(folder)),
         waymo_long="\n".join(waymo_table(folder, "long", "waymo_long")),
-        world_training="\n".join(training_table(folder, ("world",))),
+        world_training="\n".join(training_table(folder, WORLD_PAIR)),
+        world_margin="\n".join(margin_table(folder, *WORLD_PAIR)),
         world_val="\n".join(val_table(folder, NEW_WORLD)),
-        world_real_kitti="\n".join(kitti_table(folder, "real", ("long", "world"))),
-        world_real_masks="\n".join(real_masks_table(folder, ("long", "world"))),
+        world_real_kitti="\n".join(kitti_table(folder, "real", ("long", *WORLD_PAIR))),
+        world_real_masks="\n".join(real_masks_table(folder, ("long", *WORLD_PAIR))),
         world_targets="\n".join(world_table(folder)),
         study="\n".join(study_table(folder)),
         curves_png="![learning curves](results/curves.png)" if curves else "(no run yet)",

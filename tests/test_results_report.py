@@ -281,3 +281,22 @@ def test_the_world_targets_read_the_probe_files_and_say_met_or_missed(
     assert rows[yaw][2:] == ["n/a", "n/a |"]  # no value: no verdict
     assert rows["each vehicle turned 30 deg: recall of the unturned"][2:] == ["0.95", "met |"]
     assert rows["a lone vehicle: recall of the same among others"][2:] == ["n/a", "n/a |"]
+
+
+def test_margin_table_subtracts_the_second_row_and_checks_the_target(report, tmp_path) -> None:
+    first, second = report.WORLD_PAIR
+    (tmp_path / f"val_{first}.json").write_text(json.dumps(_val(30.5, 9.25, 0.5)))
+    (tmp_path / f"val_{second}.json").write_text(json.dumps(_val(20.0, 3.0, 0.25)))
+    kitti = {f"overlap_{o}": {"bev": {"R40": [0.0, bev, 0.0]}} for o, bev in
+             (("0.7", 2.5), ("0.5", 30.0))}  # fmt: skip
+    (tmp_path / f"kitti_{first}.json").write_text(json.dumps(kitti))
+    lines = report.margin_table(tmp_path, first, second)
+    assert "| mask AP50 | 30.5 | 20.0 | 10.5 |" in lines
+    assert "| mask AP70 | 9.2 | 3.0 | 6.2 |" in lines
+    assert "| footprint IoU, >= 30 % visible | 0.500 | 0.250 | 0.250 |" in lines
+    assert "| KITTI BEV AP R40 moderate, 0.7 | 2.50 | n/a | n/a |" in lines  # no baseline file
+    assert lines[-1].endswith("| met |")  # 6.25 >= 5
+    (tmp_path / f"val_{second}.json").write_text(json.dumps(_val(20.0, 5.0, 0.25)))
+    assert report.margin_table(tmp_path, first, second)[-1].endswith("| missed |")
+    (tmp_path / f"val_{second}.json").unlink()
+    assert report.margin_table(tmp_path, first, second)[-1].endswith("| not measured |")
