@@ -17,6 +17,9 @@ data:
 train:
   steps: 1800
   batch_size: 2
+  # 3e-4: the paper gives no learning rate; every published row ran with it, so it stays here.
+  # The convergence study (docs/results.md, experiments/study.py) found 1e-3 ahead on both seeds
+  # at 1,800 steps (+5.5 and +4.7 mask AP50): a new recipe takes it with --set train.lr=1.0e-3.
   lr: 3.0e-4
   warmup_steps: 200
   min_lr_ratio: 0.05

@@ -682,6 +682,33 @@ def study_table(folder: Path, name: str = "study") -> list[str]:
     return lines
 
 
+def study_verdicts(folder: Path, name: str = "study") -> list[str]:
+    """Each changed row of the study against the recipe, seed by seed (mask AP50 of the row minus
+    the recipe's on the same seed): issue 27's rule keeps a change only where it wins on both."""
+    study = _load(folder, name)
+    runs = {} if study is None else {(r["row"], r["seed"]): r["metrics"]["mask_ap50"]
+                                     for r in study["runs"]}  # fmt: skip
+    lines = [
+        "| row | mask AP50 minus the recipe's, by seed | verdict |",
+        "|---|---|---|",
+    ]
+    rows = dict.fromkeys(row for row, _ in runs if row != "recipe")  # first-seen order
+    for row in rows:
+        gaps = {seed: ap50 - runs[("recipe", seed)] for (r, seed), ap50 in runs.items()
+                if r == row and ("recipe", seed) in runs}  # fmt: skip
+        cells = ", ".join(f"seed {seed}: {gap:+.1f}" for seed, gap in sorted(gaps.items()))
+        if len(gaps) < 2:
+            verdict_ = "one seed: not decided"
+        elif all(gap > 0 for gap in gaps.values()):
+            verdict_ = "wins on both seeds"
+        elif all(gap < 0 for gap in gaps.values()):
+            verdict_ = "loses on both seeds"
+        else:
+            verdict_ = "mixed"
+        lines.append(f"| {row} | {cells or 'no recipe run on its seed'} | {verdict_} |")
+    return lines
+
+
 # The learning-curve figure: one column per comparison a reader makes, the
 # training loss above and validation mask AP50 below; colour = model and schedule, dotted = seed 1.
 CURVE_PANELS = (
@@ -856,6 +883,7 @@ def write_report(folder: Path, page: Path) -> None:
         world_real_masks="\n".join(real_masks_table(folder, ("long", *WORLD_PAIR))),
         world_targets="\n".join(world_table(folder)),
         study="\n".join(study_table(folder)),
+        study_verdicts="\n".join(study_verdicts(folder)),
         curves_png="![learning curves](results/curves.png)" if curves else "(no run yet)",
         completion_png="![footprint IoU against visibility](results/completion.png)"
         if completion

@@ -148,6 +148,7 @@ SCHEDULE_ROWS = {
     "baseline_long_cpu": "baseline_cpu",
     "realtime_long_cpu": "../kitti_realtime",
     "cowin_world_cpu": "../kitti_cpu",  # the long row's recipe, trained on the new world
+    "baseline_world_cpu": "baseline_cpu",  # the baseline's long row, trained on the new world
 }
 
 

@@ -300,3 +300,30 @@ def test_margin_table_subtracts_the_second_row_and_checks_the_target(report, tmp
     assert report.margin_table(tmp_path, first, second)[-1].endswith("| missed |")
     (tmp_path / f"val_{second}.json").unlink()
     assert report.margin_table(tmp_path, first, second)[-1].endswith("| not measured |")
+
+
+def _study_run(row: str, seed: int, ap50: float) -> dict:
+    machine = {"cpu": "Test CPU", "cpu_bf16": [], "torch": "2.13.0", "threads": 1}
+    metrics = {"mask_ap50": ap50, "mask_ap70": 1.0, "mask_ap": 2.0, "mask_ap50_min5": ap50 + 1}
+    return {"row": row, "seed": seed, "changes": [] if row == "recipe" else [f"x.{row}=1"],
+            "metrics": metrics, "validation": [{"step": 600, "mask_ap50": ap50 / 2}],
+            "seconds": 600.0, "machine": machine}  # fmt: skip
+
+
+def test_study_table_and_verdicts_compare_each_row_with_the_recipe_on_its_seed(report, tmp_path):
+    found = (("lr", 0, 17.5), ("recipe", 0, 12.0), ("recipe", 1, 10.0), ("lr", 1, 15.0),
+             ("cheap", 0, 4.75), ("mixed", 0, 13.0), ("mixed", 1, 9.0), ("lost", 0, 1.0),
+             ("lost", 1, 2.0))  # fmt: skip
+    runs = [_study_run(*run) for run in found]
+    (tmp_path / "study.json").write_text(json.dumps({"steps": 1800, "runs": runs}))
+    table = report.study_table(tmp_path)
+    assert table[2].startswith("| recipe | (none: the recipe) | 0 | 12.0 |")  # the recipe first
+    assert "| lr | `x.lr=1` | 0 | 17.5 | 1.0 | 2.0 | 18.5 | 600: 8.8 | 10 min |" in table[4]
+    verdicts = report.study_verdicts(tmp_path)
+    assert verdicts[2:] == [
+        "| lr | seed 0: +5.5, seed 1: +5.0 | wins on both seeds |",
+        "| cheap | seed 0: -7.2 | one seed: not decided |",
+        "| mixed | seed 0: +1.0, seed 1: -1.0 | mixed |",
+        "| lost | seed 0: -11.0, seed 1: -8.0 | loses on both seeds |",
+    ]
+    assert report.study_table(tmp_path / "none") == ["not run"]
