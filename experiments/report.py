@@ -629,6 +629,8 @@ WORLD_CHECKS = (
 )  # fmt: skip
 # (column title, probe JSON name): the shipped model before the new world and after it
 WORLD_PROBES = (("old world's weights", "old_world"), ("new world's weights", "world"))
+# the results page adds the baseline trained on the new world (the model card: the shipped only)
+PAGE_WORLD_PROBES = (*WORLD_PROBES, ("the baseline, new world", "baseline_world"))
 
 
 def _probe_value(result: dict | None, probe: str, key: str) -> float | None:
@@ -881,7 +883,7 @@ def write_report(folder: Path, page: Path) -> None:
         world_val="\n".join(val_table(folder, NEW_WORLD)),
         world_real_kitti="\n".join(kitti_table(folder, "real", ("long", *WORLD_PAIR))),
         world_real_masks="\n".join(real_masks_table(folder, ("long", *WORLD_PAIR))),
-        world_targets="\n".join(world_table(folder)),
+        world_targets="\n".join(world_table(folder, PAGE_WORLD_PROBES)),
         study="\n".join(study_table(folder)),
         study_verdicts="\n".join(study_verdicts(folder)),
         curves_png="![learning curves](results/curves.png)" if curves else "(no run yet)",

@@ -327,3 +327,18 @@ def test_study_table_and_verdicts_compare_each_row_with_the_recipe_on_its_seed(r
         "| lost | seed 0: -11.0, seed 1: -8.0 | loses on both seeds |",
     ]
     assert report.study_table(tmp_path / "none") == ["not run"]
+
+
+def test_the_page_adds_the_baseline_column_to_the_world_targets(report, tmp_path: Path) -> None:
+    """The results page scores the new world's baseline on issue 26's probes too; the model card
+    keeps the shipped checkpoint's columns only."""
+    probes = {"genuine_kitti": {"false_positives_per_scan": 1.25}}
+    (tmp_path / "sim2real_probes_baseline_world.json").write_text(json.dumps({"probes": probes}))
+    (tmp_path / f"val_{report.SHIPPED}.json").write_text(json.dumps(_val(20.0, 1.0, 0.4)))
+    page = tmp_path / "results.md"
+    report.write_report(tmp_path, page)
+    header = "| target | goal | old world's weights | verdict | new world's weights | verdict |"
+    assert f"{header} the baseline, new world | verdict |" in page.read_text()
+    assert "| 1.25 | met |" in page.read_text()  # at most 2 false positives a frame
+    card = (tmp_path / "model-card.md").read_text()
+    assert "the baseline, new world" not in card and "1.25" not in card
