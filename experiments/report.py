@@ -85,6 +85,11 @@ def _num(value: float | None, digits: int = 1) -> str:
     )
 
 
+def _minus(first: float | None, second: float | None) -> float | None:
+    """``first - second``, or None where either is missing (a row not run)."""
+    return None if first is None or second is None else first - second
+
+
 def _machine(info: dict) -> str:
     bf16 = ", ".join(info.get("cpu_bf16") or []) or "no native bf16"
     return f"{info['cpu']} ({bf16}), torch {info['torch']}, {info['threads']} thread(s)"
@@ -195,7 +200,7 @@ def seed_table(folder: Path) -> list[str]:
         runs = _load(folder, f"val_{first}"), _load(folder, f"val_{second}")
         for title, key, digits in SPREAD_METRICS:
             a, b = (_val_value(run, key) for run in runs)
-            gap = None if a is None or b is None else b - a
+            gap = _minus(b, a)
             lines.append(
                 f"| {LABELS[first]} | {title} | {_num(a, digits)} "
                 f"| {_num(b, digits) if b is not None else 'not run'} | {_num(gap, digits)} |"
@@ -439,7 +444,7 @@ def targets_table(folder: Path, longer: str = LONG[0], longer_baseline: str = LO
     ap70 = {name: _metric(folder, name, "mask_ap70") for name in rows}
 
     def margin(cowin: str, baseline: str) -> float | None:
-        return None if None in (ap70[cowin], ap70[baseline]) else ap70[cowin] - ap70[baseline]
+        return _minus(ap70[cowin], ap70[baseline])
 
     def long_verdict(value: float | None, missing: str) -> str:
         return f"not measured (no {missing} at 5,400 steps)" if value is None else verdict(value, 5)
@@ -490,7 +495,7 @@ def realtime_table(folder: Path, pairs: tuple[tuple[str, ...], ...] = REALTIME_P
             [_val_value(result, key) for result in results]
             for key in ("mask_ap50", "mask_ap70", None)
         )
-        gap = None if None in (main50, fast50) else fast50 - main50
+        gap = _minus(fast50, main50)
         lines.append(
             f"| {steps} steps | {_num(main50)} | {_num(fast50)} | {_num(gap)} "
             f"| {verdict(gap, -3.0)} | {_num(main70)} | {_num(fast70)} "
@@ -599,10 +604,9 @@ def margin_table(folder: Path, first: str, second: str) -> list[str]:
     ]
     for title, value, digits in scores:
         a, b = value(first), value(second)
-        gap = None if a is None or b is None else a - b
+        gap = _minus(a, b)
         lines.append(f"| {title} | {_num(a, digits)} | {_num(b, digits)} | {_num(gap, digits)} |")
-    a70, b70 = (_val_value(val[n], "mask_ap70") for n in (first, second))
-    gap70 = None if a70 is None or b70 is None else a70 - b70
+    gap70 = _minus(*(_val_value(val[n], "mask_ap70") for n in (first, second)))
     lines.append(f"| target: mask AP70 difference >= 5 | | | {verdict(gap70, 5.0)} |")
     return lines
 
