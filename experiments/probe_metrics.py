@@ -129,6 +129,28 @@ def best_ious(frame: Frame) -> np.ndarray:
     return overlap.max(axis=0) if len(frame.boxes) else np.zeros(len(frame.gt))
 
 
+def vehicle_report(frame: Frame) -> list[dict]:
+    """Per ground-truth vehicle: its best BEV IoU with any detection, and the detection nearest
+    its centre (distance, length and width minus the truth's, heading error): what tells a shape
+    miss (centre found, IoU low) from a missed car."""
+    rows = []
+    best = best_ious(frame)
+    for g, truth in enumerate(frame.gt):
+        row = {"best_iou": round(float(best[g]), 3)}
+        if len(frame.boxes):
+            near = int(np.argmin(np.hypot(*(frame.boxes[:, :2] - truth[:2]).T)))
+            found = frame.boxes[near]
+            turn = abs((found[4] - truth[4] + np.pi) % (2 * np.pi) - np.pi)
+            row |= {
+                "centre_distance_m": round(float(np.hypot(*(found[:2] - truth[:2]))), 2),
+                "length_error_m": round(float(found[2] - truth[2]), 2),
+                "width_error_m": round(float(found[3] - truth[3]), 2),
+                "yaw_error_deg": round(float(np.degrees(min(turn, np.pi - turn))), 1),
+            }
+        rows.append(row)
+    return rows
+
+
 def what_it_sits_on(
     polygon: np.ndarray, points: np.ndarray, ground: np.ndarray, labels: np.ndarray | None
 ) -> str:

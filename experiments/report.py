@@ -59,6 +59,11 @@ MODELS = (
         "configs/results/baseline_world_cpu.yaml",
     ),
     (
+        "world_2h",
+        "Co-Win (full), new world, 8,000 steps, lr 1e-3 (issue 27's 2-hour row)",
+        "configs/results/cowin_world_2h_cpu.yaml",
+    ),
+    (
         "long_newval",
         "Co-Win (full), 5,400 steps on the old world, scored on the new",
         "configs/results/cowin_long_cpu.yaml",
@@ -96,9 +101,9 @@ def _machine(info: dict) -> str:
 
 
 ALL = tuple(name for name, _, _ in MODELS)
-SHIPPED = "world"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
+SHIPPED = "world_2h"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
 # Rows trained or scored on the new synthetic world (issue 26); every other row is the old world's.
-NEW_WORLD = ("world", "baseline_world", "long_newval")
+NEW_WORLD = ("world", "baseline_world", "world_2h", "long_newval")
 
 
 # The post-processing of every row, spelled out because a checkpoint carries the postprocess
@@ -555,7 +560,7 @@ def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[st
 SUMMARY_ROWS = (
     "baseline", "baseline_seed1", "afn", "spcn", "ggit", "cowin", "cowin_seed1",
     "masked_attention", "no_cpe", "sim2real", "long", "long_seed1", "baseline_long",
-    "long_newval", "world", "baseline_world",
+    "long_newval", "world", "baseline_world", "world_2h",
 )  # fmt: skip
 
 
@@ -585,6 +590,7 @@ def summary_table(folder: Path, models: tuple[str, ...] = SUMMARY_ROWS) -> list[
 
 
 WORLD_PAIR = ("world", "baseline_world")  # Co-Win and the baseline, one recipe, the new world
+WORLD_ROWS = (*WORLD_PAIR, "world_2h")  # ... and issue 27's 2-hour row
 
 
 def margin_table(folder: Path, first: str, second: str) -> list[str]:
@@ -631,8 +637,13 @@ WORLD_CHECKS = (
     ("genuine KITTI cars in an empty synthetic street: found (IoU 0.5) of 12",
      "genuine_cars_in_synthetic_street", "found_iou50", 9, "min"),
 )  # fmt: skip
-# (column title, probe JSON name): the shipped model before the new world and after it
-WORLD_PROBES = (("old world's weights", "old_world"), ("new world's weights", "world"))
+# (column title, probe JSON name): the shipped model before the new world, the first weights of
+# the new world (shipped until issue 27's 2-hour row), and the 2-hour row (shipped now)
+WORLD_PROBES = (
+    ("old world's weights", "old_world"),
+    ("new world, 5,400 steps", "world"),
+    ("new world, 2-hour row", "world_2h"),
+)
 # the results page adds the baseline trained on the new world (the model card: the shipped only)
 PAGE_WORLD_PROBES = (*WORLD_PROBES, ("the baseline, new world", "baseline_world"))
 
@@ -728,7 +739,7 @@ CURVE_PANELS = (
     # the same recipe on the two worlds: each validated on its own world's val scenes
     (
         "the old world and the new (each on its own val)",
-        ("long", "baseline_long", "world", "baseline_world"),
+        ("long", "baseline_long", "world", "baseline_world", "world_2h"),
     ),
 )
 CURVE_STYLE = {  # name: (legend label, colour, line style)
@@ -749,6 +760,7 @@ CURVE_STYLE = {  # name: (legend label, colour, line style)
     "realtime_long": ("real-time, 5,400 steps", "darkgreen", "-"),
     "world": ("Co-Win, 5,400 steps, new world", "crimson", "-"),
     "baseline_world": ("baseline, 5,400 steps, new world", "darkorange", "-"),
+    "world_2h": ("Co-Win, 8,000 steps, lr 1e-3, new world", "magenta", "-"),
 }
 LOSS_WINDOW = 5  # log points (every 50 steps) in the loss's moving mean: 250 steps
 CURVES_NOTE = (
@@ -882,11 +894,11 @@ def write_report(folder: Path, page: Path) -> None:
         waymo="\n".join(waymo_table(folder)),
         finetune="\n".join(finetune_table(folder)),
         waymo_long="\n".join(waymo_table(folder, "long", "waymo_long")),
-        world_training="\n".join(training_table(folder, WORLD_PAIR)),
+        world_training="\n".join(training_table(folder, WORLD_ROWS)),
         world_margin="\n".join(margin_table(folder, *WORLD_PAIR)),
         world_val="\n".join(val_table(folder, NEW_WORLD)),
-        world_real_kitti="\n".join(kitti_table(folder, "real", ("long", *WORLD_PAIR))),
-        world_real_masks="\n".join(real_masks_table(folder, ("long", *WORLD_PAIR))),
+        world_real_kitti="\n".join(kitti_table(folder, "real", ("long", *WORLD_ROWS))),
+        world_real_masks="\n".join(real_masks_table(folder, ("long", *WORLD_ROWS))),
         world_targets="\n".join(world_table(folder, PAGE_WORLD_PROBES)),
         study="\n".join(study_table(folder)),
         study_verdicts="\n".join(study_verdicts(folder)),

@@ -20,7 +20,9 @@ writes ``docs/results/sim2real_probes_NAME.json`` (NAME: the checkpoint's file s
 * ``empty_street`` (those scenes with no vehicle: detections per scan), the same streets with the
   genuine SemanticKITTI clutter pasted in (``street_with_genuine_clutter``), genuine KITTI ground
   points alone (``genuine_ground_only``), and the genuine KITTI vehicles pasted into the empty
-  synthetic streets, set on their ground (``genuine_cars_in_synthetic_street``: found of 12).
+  synthetic streets, set on their ground (``genuine_cars_in_synthetic_street``: found of 12, and
+  per vehicle its points, range, best BEV IoU and the nearest detection's centre, size and heading
+  errors).
 
 The genuine scans are a development check: nothing is trained or tuned on them. With the
 positional arguments ``NAME CHECKPOINT`` the script runs the older intensity / density rewrites
@@ -284,7 +286,7 @@ def cars_in_street(probe: Probe, frames: list, streets: list[np.ndarray]) -> dic
     """The genuine KITTI vehicles pasted, frame by frame, into the empty synthetic streets."""
     from cowin.data.synth.probes import paste_vehicles
 
-    scored = []
+    scored, rows = [], []
     for k, frame in enumerate(frames):
         vehicles = [i for i in frame.instances if i.class_name in ("Car", "Van", "Truck")]
         if not vehicles:
@@ -293,10 +295,20 @@ def cars_in_street(probe: Probe, frames: list, streets: list[np.ndarray]) -> dic
         clouds = [frame.points[i.point_indices] for i in vehicles]
         points, boxes = paste_vehicles(streets[k % len(streets)], clouds, boxes)
         scored.append(probe.frame(points, boxes[:, [0, 1, 3, 4, 6]], np.zeros(len(boxes), bool)))
+        rows += [
+            {"frame": frame.frame_id, "points": len(cloud),
+             "range_m": round(float(np.hypot(*box[:2])), 1)} | row
+            for cloud, box, row in zip(clouds, boxes, pm.vehicle_report(scored[-1]), strict=True)
+        ]  # fmt: skip
     found = sum(int((pm.match(f, 0.5)[1] >= 0).sum()) for f in scored)
     near = sum(round(pm.centre_recall([f], 2.0) * len(f.gt)) for f in scored)
     total = sum(len(f.gt) for f in scored)
-    return {"vehicles": total, "found_iou50": found, "found_centre_2m": near}
+    return {
+        "vehicles": total,
+        "found_iou50": found,
+        "found_centre_2m": near,
+        "per_vehicle": rows,
+    }
 
 
 def run_suite(args: argparse.Namespace) -> dict:

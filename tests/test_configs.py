@@ -161,8 +161,8 @@ def test_cpu_budget_rows_share_grid_schedule_data_and_seed():
     assert {p.stem for p in rows} >= {"baseline_cpu", "afn_cpu", "spcn_cpu", "ggit_cpu"}
     assert {p.stem for p in rows} >= AUGMENT_ROWS
     for path in rows:
-        if path.stem in SEED_ROWS.keys() | SCHEDULE_ROWS.keys():
-            continue  # the seed and schedule rows have tests of their own below
+        if path.stem in SEED_ROWS.keys() | SCHEDULE_ROWS.keys() | RECIPE_ROWS.keys():
+            continue  # the seed, schedule and recipe rows have tests of their own below
         row = load_experiment(path)
         changed = "augment" if path.stem in AUGMENT_ROWS else "model"
         assert getattr(row, changed) != getattr(main, changed), path
@@ -204,6 +204,29 @@ def test_schedule_rows_change_the_schedule_length_only():
         assert replace(row.train, **same) == base.train, stem
         long_steps.add(row.train.steps)
     assert len(long_steps) == 1  # the long rows share one schedule, so they compare
+
+
+# a row of issue 27's item 4: its twin with the convergence study's winning change and a longer
+# schedule, and nothing else
+RECIPE_ROWS = {"cowin_world_2h_cpu": "../kitti_cpu"}
+
+
+def test_recipe_rows_take_the_study_learning_rate_and_a_schedule_only(monkeypatch) -> None:
+    """Issue 27 item 4: the 2-hour row is the recipe with the study's lr 1e-3 row (won on both
+    seeds) and more steps; the warmup, decay, batch and seed stay the recipe's."""
+    # experiments is the repository's package, not installed
+    monkeypatch.syspath_prepend(str(CONFIGS.parent))
+    from experiments.study import ROWS
+
+    lr_row, _ = ROWS["lr_1e-3"]
+    cadence = ("steps", "threads", "val_every", "checkpoint_every")
+    for stem, twin in RECIPE_ROWS.items():
+        row, base = row_and_twin(stem, twin)
+        studied = load_experiment((CONFIGS / "results" / f"{twin}.yaml").resolve(), lr_row)
+        assert row.train.lr == studied.train.lr != base.train.lr, stem
+        assert row.train.steps > base.train.steps, stem
+        same = {name: getattr(base.train, name) for name in (*cadence, "lr")}
+        assert replace(row.train, **same) == base.train, stem
 
 
 def test_cpu_budget_grid_covers_kittis_labelled_view():

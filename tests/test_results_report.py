@@ -270,17 +270,19 @@ def test_the_world_targets_read_the_probe_files_and_say_met_or_missed(
     (tmp_path / "sim2real_probes_world.json").write_text(json.dumps({"probes": probes}))
     lines = report.world_table(tmp_path)
     assert lines[0] == (
-        "| target | goal | old world's weights | verdict | new world's weights | verdict |"
+        "| target | goal | old world's weights | verdict | new world, 5,400 steps | verdict "
+        "| new world, 2-hour row | verdict |"
     )
     rows = {line.split(" | ")[0][2:]: line.split(" | ")[2:] for line in lines[2:]}
     kitti_ap, kitti_fp, yaw = (f"genuine KITTI: {what}" for what in (
         "BEV AP50, vehicles >= 10 points", "false positives per frame (score >= 0.5)",
         "median yaw error of matched cars (deg)"))  # fmt: skip
-    assert rows[kitti_ap] == ["not run", "n/a", "0.75", "met |"]  # no old-world file here
-    assert rows[kitti_fp][2:] == ["2.50", "missed |"]  # at most 2: missed
-    assert rows[yaw][2:] == ["n/a", "n/a |"]  # no value: no verdict
-    assert rows["each vehicle turned 30 deg: recall of the unturned"][2:] == ["0.95", "met |"]
-    assert rows["a lone vehicle: recall of the same among others"][2:] == ["n/a", "n/a |"]
+    # no old-world file and no 2-hour file here
+    assert rows[kitti_ap] == ["not run", "n/a", "0.75", "met", "not run", "n/a |"]
+    assert rows[kitti_fp][2:4] == ["2.50", "missed"]  # at most 2: missed
+    assert rows[yaw][2:4] == ["n/a", "n/a"]  # no value: no verdict
+    assert rows["each vehicle turned 30 deg: recall of the unturned"][2:4] == ["0.95", "met"]
+    assert rows["a lone vehicle: recall of the same among others"][2:4] == ["n/a", "n/a"]
 
 
 def test_margin_table_subtracts_the_second_row_and_checks_the_target(report, tmp_path) -> None:
@@ -337,7 +339,10 @@ def test_the_page_adds_the_baseline_column_to_the_world_targets(report, tmp_path
     (tmp_path / f"val_{report.SHIPPED}.json").write_text(json.dumps(_val(20.0, 1.0, 0.4)))
     page = tmp_path / "results.md"
     report.write_report(tmp_path, page)
-    header = "| target | goal | old world's weights | verdict | new world's weights | verdict |"
+    header = (
+        "| target | goal | old world's weights | verdict | new world, 5,400 steps | verdict "
+        "| new world, 2-hour row | verdict |"
+    )
     assert f"{header} the baseline, new world | verdict |" in page.read_text()
     assert "| 1.25 | met |" in page.read_text()  # at most 2 false positives a frame
     card = (tmp_path / "model-card.md").read_text()

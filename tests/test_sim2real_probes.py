@@ -71,6 +71,21 @@ def test_matching_recall_and_ap_by_hand(experiments) -> None:
     np.testing.assert_allclose(pm.yaw_errors(turned), [10.0])
 
 
+def test_the_vehicle_report_tells_a_shape_miss_from_a_missed_car(experiments) -> None:
+    _, pm = experiments
+    gt = np.array([box(10, 0), box(30, -5)])
+    # one detection on the first car's centre, 1 m too long, 0.5 m too narrow, turned 10 deg
+    found = np.array([[10.0, 0.0, 5.0, 1.5, math.radians(10)]])
+    rows = pm.vehicle_report(pm.Frame(boxes=found, scores=np.array([0.9]), gt=gt))
+    assert rows[0]["centre_distance_m"] == 0.0 and 0.3 < rows[0]["best_iou"] < 0.8
+    assert (rows[0]["length_error_m"], rows[0]["width_error_m"]) == (1.0, -0.5)
+    assert rows[0]["yaw_error_deg"] == 10.0
+    assert rows[1]["best_iou"] == 0.0  # the one detection is 20.6 m away
+    assert rows[1]["centre_distance_m"] == round(math.hypot(20, 5), 2)
+    empty = pm.vehicle_report(pm.Frame(boxes=np.zeros((0, 5)), scores=np.zeros(0), gt=gt))
+    assert empty == [{"best_iou": 0.0}, {"best_iou": 0.0}]
+
+
 def test_what_a_false_positive_sits_on(experiments) -> None:
     _, pm = experiments
     square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
