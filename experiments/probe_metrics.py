@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from cowin.data.synth.probes import yaw_difference
 from cowin.geometry import bev_iou, points_in_polygon
 
 FP_IOU = 0.1  # a detection overlapping no vehicle by this much ...
@@ -117,10 +118,7 @@ def yaw_errors(frame: Frame, threshold: float = 0.5) -> np.ndarray:
     """Heading error (deg, folded to 0..90) of every matched detection."""
     of_det, _ = match(frame, threshold)
     d = np.flatnonzero(of_det >= 0)
-    diff = np.abs(
-        np.remainder(frame.boxes[d, 4] - frame.gt[of_det[d], 4] + np.pi, 2 * np.pi) - np.pi
-    )
-    return np.degrees(np.minimum(diff, np.pi - diff))
+    return yaw_difference(frame.boxes[d, 4], frame.gt[of_det[d], 4])
 
 
 def best_ious(frame: Frame) -> np.ndarray:
@@ -138,14 +136,14 @@ def vehicle_report(frame: Frame) -> list[dict]:
     for g, truth in enumerate(frame.gt):
         row = {"best_iou": round(float(best[g]), 3)}
         if len(frame.boxes):
-            near = int(np.argmin(np.hypot(*(frame.boxes[:, :2] - truth[:2]).T)))
+            gaps = np.hypot(*(frame.boxes[:, :2] - truth[:2]).T)
+            near = int(np.argmin(gaps))
             found = frame.boxes[near]
-            turn = abs((found[4] - truth[4] + np.pi) % (2 * np.pi) - np.pi)
             row |= {
-                "centre_distance_m": round(float(np.hypot(*(found[:2] - truth[:2]))), 2),
+                "centre_distance_m": round(float(gaps[near]), 2),
                 "length_error_m": round(float(found[2] - truth[2]), 2),
                 "width_error_m": round(float(found[3] - truth[3]), 2),
-                "yaw_error_deg": round(float(np.degrees(min(turn, np.pi - turn))), 1),
+                "yaw_error_deg": round(float(yaw_difference(found[4:], truth[4:])[0]), 1),
             }
         rows.append(row)
     return rows
