@@ -11,7 +11,9 @@ scan (KITTI ``000008.bin`` when the genuine samples are present, else the harnes
 It prints the ratio, and checks on every genuine scan present that both give the same
 detections: labels and masks equal, scores within 1e-5, boxes within 1e-9 (or, where several
 rectangles have the least area, one of the same area, whose height may then differ: other points
-lie inside it), footprints with the same vertices. The machine line comes first.
+lie inside it), footprints with the same vertices. Both fit the box as the former pass did, the
+least rectangle of the hull (``postprocess.box_fit=hull``; the moment fit that is the default now
+is timed by neither). The machine line comes first.
 
     python -m benchmarks.bench_decode [--threads 2] [--repeats 20] [--checkpoint PATH]
         [--json PATH]
@@ -171,7 +173,8 @@ def main() -> None:
     parser.add_argument("--checkpoint", default=str(SHIPPED))
     args = parser.parse_args()
     begin(args)
-    model = cowin.load(args.checkpoint, precision="fp32")
+    # the former pass's box fit (the module docstring)
+    model = cowin.load(args.checkpoint, precision="fp32", overrides=["postprocess.box_fit=hull"])
     scan, name = load_scan()
     outputs = model.forward([scan])
     found = model.decode_sample(outputs, 0, scan)

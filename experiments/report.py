@@ -213,21 +213,52 @@ def seed_table(folder: Path) -> list[str]:
     return lines
 
 
+def box_fit(result: dict) -> str:
+    """The box fit of a KITTI-format result JSON: files written before ``postprocess.box_fit``
+    existed name no post-processing, and were all fitted by the hull's least rectangle."""
+    return result.get("postprocess", {}).get("box_fit", "hull")
+
+
 def kitti_table(folder: Path, prefix: str, models: tuple[str, ...]) -> list[str]:
     lines = [
-        "| row | overlap | BEV easy | BEV moderate | BEV hard | 3D easy | 3D moderate | 3D hard |",
-        "|---|---|---|---|---|---|---|---|",
+        "| row | box fit | overlap | BEV easy | BEV moderate | BEV hard | 3D easy | 3D moderate "
+        "| 3D hard |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for name in models:
         result = _load(folder, f"{prefix}_{name}")
         if result is None:
-            lines.append(f"| {LABELS[name]} | not run | | | | | | |")
+            lines.append(f"| {LABELS[name]} | | not run | | | | | | |")
             continue
         scores = result["kitti"] if prefix == "real" else result
         for overlap in ("0.7", "0.5"):
             car = scores[f"overlap_{overlap}"]
             cells = " | ".join(_num(v, 2) for metric in ("bev", "3d") for v in car[metric]["R40"])
-            lines.append(f"| {LABELS[name]} | {overlap} | {cells} |")
+            lines.append(f"| {LABELS[name]} | {box_fit(result)} | {overlap} | {cells} |")
+    return lines
+
+
+BOX_FIT_LABELS = {
+    "hull": "least rectangle of the cells' hull (before)",
+    "moments": "cells' second moments",
+    "soft_moments": "second moments, cells weighted by mask probability (default)",
+}
+
+
+def boxfit_table(folder: Path, name: str = "world_2h") -> list[str]:
+    """KITTI BEV / 3D AP (R40, moderate) of each box fit on the seed-1 scenes where the default was
+    chosen, from ``docs/results/boxfit_NAME.json``."""
+    result = _load(folder, f"boxfit_{name}")
+    if result is None:
+        return ["not run"]
+    lines = [
+        "| box fit | BEV 0.7 | BEV 0.5 | 3D 0.7 | 3D 0.5 |",
+        "|---|---|---|---|---|",
+    ]
+    for fit, scores in result["fits"].items():
+        cells = [_num(scores[f"overlap_{o}"][m]["R40"][1], 2) for m in ("bev", "3d")
+                 for o in ("0.7", "0.5")]  # fmt: skip
+        lines.append(f"| {BOX_FIT_LABELS.get(fit, fit)} | " + " | ".join(cells) + " |")
     return lines
 
 
@@ -638,11 +669,13 @@ WORLD_CHECKS = (
      "genuine_cars_in_synthetic_street", "found_iou50", 9, "min"),
 )  # fmt: skip
 # (column title, probe JSON name): the shipped model before the new world, the first weights of
-# the new world (shipped until issue 27's 2-hour row), and the 2-hour row (shipped now)
+# the new world (shipped until issue 27's 2-hour row), the 2-hour row (shipped now) with the box
+# fit of before (the hull's least rectangle) and with the default (the masks' moments)
 WORLD_PROBES = (
     ("old world's weights", "old_world"),
     ("new world, 5,400 steps", "world"),
-    ("new world, 2-hour row", "world_2h"),
+    ("2-hour row, hull boxes", "world_2h_hull"),
+    ("2-hour row, moment boxes", "world_2h"),
 )
 # the results page adds the baseline trained on the new world (the model card: the shipped only)
 PAGE_WORLD_PROBES = (*WORLD_PROBES, ("the baseline, new world", "baseline_world"))
@@ -888,6 +921,7 @@ def write_report(folder: Path, page: Path) -> None:
         real_masks="\n".join(real_masks_table(folder, (*real, *LONG))),
         sim2real="\n".join(sim2real_table(folder, real)),
         tune="\n".join(tune_table(folder)),
+        boxfit="\n".join(boxfit_table(folder)),
         post="\n".join(
             val_table(folder, ("cowin", "cowin_literal", "baseline", "baseline_literal"))
         ),

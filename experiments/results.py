@@ -11,6 +11,7 @@ command lines, the numbers, the wall time and the machine; ``report`` then write
     python -m experiments.results real    NAME CHECKPOINT       # genuine KITTI + SemanticKITTI
     python -m experiments.results waymo   NAME CHECKPOINT       # Waymo-layout val (issue 13)
     python -m experiments.results tune    NAME CHECKPOINT       # post-processing, seed-1 scenes
+    python -m experiments.results boxfit  NAME CHECKPOINT       # box fits, seed-1 scenes (KITTI AP)
     python -m experiments.results ship    NAME RUN_DIR          # checkpoints/cowin_synthetic.pt
     python -m experiments.results report                        # docs/results.md and its plots
 
@@ -45,6 +46,17 @@ def post_sets(post: str | dict = "ours") -> tuple[str, ...]:
     settings = POSTPROCESS[post] if isinstance(post, str) else post
     values = {key: json.dumps(v).strip('"') for key, v in settings.items()}  # true, largest
     return tuple(arg for key, v in values.items() for arg in ("--set", f"postprocess.{key}={v}"))
+
+
+def resolved_post(checkpoint: Path, post: tuple[str, ...]) -> dict:
+    """The post-processing a `cowin predict` of ``checkpoint`` with ``post`` runs: the checkpoint's
+    config with the ``--set`` options, every knob named (a JSON says which box fit made it)."""
+    from dataclasses import asdict
+
+    from cowin import checkpoint as ckpt
+
+    payload = ckpt.load_checkpoint(checkpoint, resumable=False)
+    return asdict(ckpt.config_of(payload, checkpoint, list(post[1::2])).postprocess)
 
 
 def cowin(*args: str) -> str:
@@ -144,6 +156,7 @@ def kitti(name: str, checkpoint: Path, scenes: int, work: Path, post: tuple[str,
             "seconds": time.perf_counter() - start,
             "machine": machine(),
             "frames": scenes,
+            "postprocess": resolved_post(checkpoint, post),
             **scores,
         },
     )
@@ -172,6 +185,7 @@ def real(name: str, checkpoint: Path, work: Path, post: tuple[str, ...]) -> None
             "commands": scores.pop("commands"),
             "seconds": time.perf_counter() - start,
             "machine": machine(),
+            "postprocess": resolved_post(checkpoint, post),
             **scores,
         },
     )
@@ -240,14 +254,20 @@ TUNE_VARIANTS = {
 }
 
 
-def tune(name: str, checkpoint: Path, work: Path) -> None:
-    """The post-processing readings compared on scenes of their own (seed 1), where the defaults
-    of `cowin.postprocess.detections` were chosen; both halves of the folder's split are scored."""
+def tune_scenes(work: Path) -> tuple[Path, tuple[str, ...]]:
+    """The seed-1 scenes in KITTI's layout under ``work`` (written once), and their command."""
     root = work / "tune-seed1"
     generate = ("generate", "--format", "kitti", "--out", str(root), "--seed", str(TUNE_SEED),
                 "--scenes", str(TUNE_SCENES))  # fmt: skip
     if not (root / "training" / "label_2").is_dir():
         cowin(*generate)
+    return root, generate
+
+
+def tune(name: str, checkpoint: Path, work: Path) -> None:
+    """The post-processing readings compared on scenes of their own (seed 1), where the defaults
+    of `cowin.postprocess.detections` were chosen; both halves of the folder's split are scored."""
+    root, generate = tune_scenes(work)
     start, rows, commands = time.perf_counter(), {}, [line(*generate)]
     for variant, settings in TUNE_VARIANTS.items():
         sets, rows[variant] = post_sets(settings), {}
@@ -263,6 +283,35 @@ def tune(name: str, checkpoint: Path, work: Path) -> None:
             "seconds": time.perf_counter() - start,
             "machine": machine(),
             "variants": rows,
+        },
+    )
+
+
+BOX_FITS = ("hull", "moments", "soft_moments")  # cowin.postprocess.detections.BoxFit
+
+
+def boxfit(name: str, checkpoint: Path, work: Path) -> None:
+    """The box fits of `cowin.postprocess.detections` (``postprocess.box_fit``) compared by KITTI
+    BEV / 3D AP on the seed-1 scenes of `tune`, where the default was chosen: the masks are the
+    same, only the boxes fitted to them differ."""
+    root, generate = tune_scenes(work)
+    start, fits, commands = time.perf_counter(), {}, [line(*generate)]
+    for fit in BOX_FITS:
+        out = work / f"boxfit-{name}-{fit}"
+        predict = ("predict", "--checkpoint", str(checkpoint), "--format", "kitti", "--root",
+                   str(root), "--split", "all", "--out", str(out), *post_sets(),
+                   "--set", f"postprocess.box_fit={fit}", "--no-progress")  # fmt: skip
+        cowin(*predict)
+        fits[fit] = kitti_scores(root / "training", out / "kitti")
+        commands += [line(*predict), *fits[fit].pop("commands")]
+    write(
+        f"boxfit_{name}",
+        {
+            "commands": commands,
+            "seconds": time.perf_counter() - start,
+            "machine": machine(),
+            "frames": TUNE_SCENES,
+            "fits": fits,
         },
     )
 
@@ -313,7 +362,7 @@ def main() -> None:
         if what == "train":
             p.add_argument("--config", required=True, help="the config the run was started with")
             p.add_argument("--data", default="synthetic", help="the run's --data (a folder)")
-    for what in ("val", "kitti", "real", "waymo", "tune"):
+    for what in ("val", "kitti", "real", "waymo", "tune", "boxfit"):
         p = sub.add_parser(what)
         p.add_argument("name"), p.add_argument("checkpoint", type=Path)
         p.add_argument("--work", type=Path, default=REPO / "runs" / "results")
@@ -342,6 +391,8 @@ def main() -> None:
         real(args.name, args.checkpoint, args.work, post)
     elif args.what == "tune":
         tune(args.name, args.checkpoint, args.work)
+    elif args.what == "boxfit":
+        boxfit(args.name, args.checkpoint, args.work)
     else:
         write_report(RESULTS, REPO / "docs" / "results.md")
 

@@ -33,6 +33,7 @@ import argparse
 import json
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -52,10 +53,10 @@ CLUTTER_IDS = (11, 15, 50, 51, 52, 70, 71, 80, 81, 99)
 class Probe:
     """The checkpoint and what every probe shares: the ROI and the score threshold."""
 
-    def __init__(self, checkpoint: Path, device: str) -> None:
+    def __init__(self, checkpoint: Path, device: str, overrides: tuple[str, ...] = ()) -> None:
         import cowin
 
-        self.predictor = cowin.load(checkpoint, device=device)
+        self.predictor = cowin.load(checkpoint, device=device, overrides=overrides)
         self.roi = self.predictor.cfg.model.grid.roi
         self.threshold = self.predictor.cfg.postprocess.score_threshold
 
@@ -312,7 +313,7 @@ def cars_in_street(probe: Probe, frames: list, streets: list[np.ndarray]) -> dic
 
 
 def run_suite(args: argparse.Namespace) -> dict:
-    probe = Probe(args.checkpoint, args.device)
+    probe = Probe(args.checkpoint, args.device, tuple(args.set))
     scenes = pick_scenes(probe, args.scenes)
     kitti, kitti_frames = genuine_kitti(probe, args.real)
     semantic, clutter = genuine_semantickitti(probe, args.real)
@@ -329,6 +330,7 @@ def run_suite(args: argparse.Namespace) -> dict:
         "genuine_ground_only": ground_only(probe, kitti_frames),
         "genuine_cars_in_synthetic_street": cars_in_street(probe, kitti_frames, streets),
         "score_threshold": probe.threshold,
+        "postprocess": asdict(probe.predictor.cfg.postprocess),
     }
 
 
@@ -345,6 +347,9 @@ def main() -> None:
     parser.add_argument("--probes", default=None, help="legacy mode: comma-separated subset")
     parser.add_argument("--work", type=Path, default=REPO / "runs" / "results" / "sim2real")
     parser.add_argument("--post", choices=("ours", "literal"), default="ours")
+    parser.add_argument(
+        "--set", action="append", default=[], help="an override, e.g. postprocess.box_fit=hull"
+    )
     args = parser.parse_args()
     if not args.real.is_dir():
         sys.exit(f"no genuine scans at {args.real}: the probes need ../shared/data/real")
@@ -360,7 +365,7 @@ def main() -> None:
 
     payload = {
         "command": f"python -m experiments.sim2real --checkpoint {args.checkpoint} "
-        f"--name {name} --scenes {args.scenes}",
+        f"--name {name} --scenes {args.scenes}" + "".join(f" --set {o}" for o in args.set),
         "checkpoint": str(args.checkpoint),
         "seconds": time.perf_counter() - start,
         "machine": describe(),

@@ -155,6 +155,35 @@ def test_tune_table_reads_both_halves(report, tmp_path: Path) -> None:
     assert report.tune_table(tmp_path, "baseline") == ["not run"]
 
 
+def _car(bev: list[float], bev_3d: list[float]) -> dict:
+    return {"bev": {"R40": bev}, "3d": {"R40": bev_3d}}
+
+
+def test_boxfit_table_reads_the_moderate_column_of_each_fit(report, tmp_path: Path) -> None:
+    fits = {
+        "hull": {"overlap_0.7": _car([9, 2.5, 9], [9, 0.25, 9]),
+                 "overlap_0.5": _car([9, 40.5, 9], [9, 28.5, 9])},
+        "soft_moments": {"overlap_0.7": _car([9, 15.75, 9], [9, 4.5, 9]),
+                         "overlap_0.5": _car([9, 46.0, 9], [9, 36.75, 9])},
+    }  # fmt: skip
+    (tmp_path / "boxfit_world_2h.json").write_text(json.dumps({"fits": fits}))
+    lines = report.boxfit_table(tmp_path)
+    assert "| least rectangle of the cells' hull (before) | 2.50 | 40.50 | 0.25 | 28.50 |" in lines
+    assert any(line.endswith("(default) | 15.75 | 46.00 | 4.50 | 36.75 |") for line in lines)
+    assert report.boxfit_table(tmp_path, "baseline") == ["not run"]
+
+
+def test_kitti_table_names_the_box_fit_and_older_files_are_the_hull(report, tmp_path) -> None:
+    scores = {"overlap_0.7": _car([1, 2, 3], [4, 5, 6]), "overlap_0.5": _car([7, 8, 9], [1, 2, 3])}
+    (tmp_path / "kitti_world.json").write_text(json.dumps(scores))  # written before the knob
+    moments = {**scores, "postprocess": {"box_fit": "soft_moments"}}
+    (tmp_path / "kitti_world_2h.json").write_text(json.dumps(moments))
+    lines = report.kitti_table(tmp_path, "kitti", ("world", "world_2h"))
+    world, shipped = report.LABELS["world"], report.LABELS["world_2h"]
+    assert f"| {world} | hull | 0.7 | 1.00 | 2.00 | 3.00 | 4.00 | 5.00 | 6.00 |" in lines
+    assert f"| {shipped} | soft_moments | 0.5 | 7.00 | 8.00 | 9.00 | 1.00 | 2.00 | 3.00 |" in lines
+
+
 def test_realtime_accuracy_is_compared_on_one_schedule(report, tmp_path: Path) -> None:
     """Issue 11 item 4: the real-time row is within 3 points of mask AP50 of the main model
     trained on the same schedule, never of the main model on another one."""
@@ -271,14 +300,14 @@ def test_the_world_targets_read_the_probe_files_and_say_met_or_missed(
     lines = report.world_table(tmp_path)
     assert lines[0] == (
         "| target | goal | old world's weights | verdict | new world, 5,400 steps | verdict "
-        "| new world, 2-hour row | verdict |"
+        "| 2-hour row, hull boxes | verdict | 2-hour row, moment boxes | verdict |"
     )
     rows = {line.split(" | ")[0][2:]: line.split(" | ")[2:] for line in lines[2:]}
     kitti_ap, kitti_fp, yaw = (f"genuine KITTI: {what}" for what in (
         "BEV AP50, vehicles >= 10 points", "false positives per frame (score >= 0.5)",
         "median yaw error of matched cars (deg)"))  # fmt: skip
-    # no old-world file and no 2-hour file here
-    assert rows[kitti_ap] == ["not run", "n/a", "0.75", "met", "not run", "n/a |"]
+    # no old-world file and no 2-hour files here
+    assert rows[kitti_ap] == ["not run", "n/a", "0.75", "met", "not run", "n/a", "not run", "n/a |"]
     assert rows[kitti_fp][2:4] == ["2.50", "missed"]  # at most 2: missed
     assert rows[yaw][2:4] == ["n/a", "n/a"]  # no value: no verdict
     assert rows["each vehicle turned 30 deg: recall of the unturned"][2:4] == ["0.95", "met"]
@@ -341,7 +370,7 @@ def test_the_page_adds_the_baseline_column_to_the_world_targets(report, tmp_path
     report.write_report(tmp_path, page)
     header = (
         "| target | goal | old world's weights | verdict | new world, 5,400 steps | verdict "
-        "| new world, 2-hour row | verdict |"
+        "| 2-hour row, hull boxes | verdict | 2-hour row, moment boxes | verdict |"
     )
     assert f"{header} the baseline, new world | verdict |" in page.read_text()
     assert "| 1.25 | met |" in page.read_text()  # at most 2 false positives a frame

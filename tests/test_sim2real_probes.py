@@ -139,3 +139,16 @@ def test_world_probes_change_one_thing() -> None:
     assert (
         len(pasted) < len(ground) + 2 and np.isclose(pasted[-2:, 2], car[:, 2] - 2.0 + 0.75).all()
     )
+
+
+def test_the_probes_take_config_overrides() -> None:
+    """``--set`` reaches the checkpoint the probes load (the hull column of issue 26's targets)."""
+    sys.path.insert(0, str(REPO))
+    try:
+        from experiments.sim2real import Probe
+    finally:
+        sys.path.remove(str(REPO))
+    shipped = REPO / "checkpoints" / "cowin_synthetic.pt"
+    assert Probe(shipped, "cpu").predictor.cfg.postprocess.box_fit == "soft_moments"
+    hull = Probe(shipped, "cpu", ("postprocess.box_fit=hull",))
+    assert hull.predictor.cfg.postprocess.box_fit == "hull"

@@ -142,8 +142,11 @@ def test_largest_component_joins_diagonal_cells():
     assert np.array_equal(detections.masks[0], expected)
 
 
-def test_box_of_rasterised_rectangle():
-    detections = postprocess(_class_logits([0.9]), _mask_logits([_mask(CAR)]), GRID)
+@pytest.mark.parametrize("box_fit", ["hull", "moments", "soft_moments"])
+def test_box_of_rasterised_rectangle(box_fit):
+    detections = postprocess(
+        _class_logits([0.9]), _mask_logits([_mask(CAR)]), GRID, box_fit=box_fit
+    )
     x, y, length, width, heading = detections.boxes[0]
     cell = GRID.cell_size
     assert math.hypot(x - CAR[0], y - CAR[1]) <= cell
@@ -151,9 +154,11 @@ def test_box_of_rasterised_rectangle():
     assert abs(length - CAR[2]) <= cell * math.sqrt(2)
     assert abs(width - CAR[3]) <= cell * math.sqrt(2)
     assert abs(heading - CAR[4]) <= 0.05  # symmetric mask: the +x direction is kept
-    # The hull of the cells' corners covers the cells and lies inside the enclosing rectangle.
+    # The hull of the cells' corners covers the cells (and, fitted to it, lies inside the box).
     hull_area = polygon_area(detections.polygons[0])
-    assert detections.masks[0].sum() * cell**2 <= hull_area <= length * width + 1e-9
+    assert detections.masks[0].sum() * cell**2 <= hull_area
+    if box_fit == "hull":
+        assert hull_area <= length * width + 1e-9
 
 
 def test_heading_points_to_the_heavier_half():
@@ -162,6 +167,76 @@ def test_heading_points_to_the_heavier_half():
     mask = rasterize_polygon(GRID, trapezoid)
     detections = postprocess(_class_logits([0.9]), _mask_logits([mask]), GRID)
     assert math.cos(detections.boxes[0, 4]) < -0.99
+
+
+COARSE = BevGrid(x_range=(0.0, 40.0), y_range=(-20.0, 20.0), cell_size=0.4)  # kitti_cpu's cell
+
+
+def _box_errors(box_fit: str, seed: int = 0, count: int = 200) -> np.ndarray:
+    """(count, 3): heading error (degrees, mod 180), length and width errors (m) of the boxes of
+    rasterised cars of random size, place and heading on 0.4 m cells."""
+    rng = np.random.default_rng(seed)
+    errors = []
+    for _ in range(count):
+        car = np.array(
+            [[*rng.uniform((10, -10, 3.5, 1.6), (30, 10, 5.0, 2.0)), rng.uniform(-1.6, 1.6)]]
+        )
+        mask = rasterize_polygon(COARSE, bev_corners(car)[0])
+        logits = torch.full((1, *COARSE.shape), -BIG)
+        logits[0][torch.from_numpy(mask)] = BIG
+        box = postprocess(_class_logits([0.9]), logits, COARSE, box_fit=box_fit).boxes[0]
+        turn = (box[4] - car[0, 4] + math.pi / 2) % math.pi - math.pi / 2
+        errors.append([abs(math.degrees(turn)), box[2] - car[0, 2], box[3] - car[0, 3]])
+    return np.asarray(errors)
+
+
+def test_moment_boxes_are_unbiased_where_the_hull_rectangle_overshoots():
+    hull, moments = _box_errors("hull"), _box_errors("moments")
+    # The least rectangle of the staircase hull is a fraction of a cell too long and too wide ...
+    assert hull[:, 1].mean() > 0.2 and hull[:, 2].mean() > 0.2
+    # ... the moments' sides are within a few centimetres on average, and spread less.
+    assert abs(moments[:, 1].mean()) < 0.05 and abs(moments[:, 2].mean()) < 0.06
+    assert moments[:, 1].std() < hull[:, 1].std() and moments[:, 2].std() < hull[:, 2].std()
+    # Headings: the hull's edge angles miss by more in its tail.
+    assert np.percentile(moments[:, 0], 90) < np.percentile(hull[:, 0], 90)
+    assert np.percentile(moments[:, 0], 90) < 3.0
+
+
+@pytest.mark.parametrize("box_fit", ["moments", "soft_moments"])
+def test_moment_box_of_a_row_of_cells_and_of_one_cell(box_fit):
+    row = np.zeros(GRID.shape, dtype=bool)
+    row[50, 40:60] = True  # 20 cells along x: 4 m by 0.2 m
+    one = np.zeros(GRID.shape, dtype=bool)
+    one[10, 10] = True
+    detections = postprocess(
+        _class_logits([0.9, 0.8]), _mask_logits([row, one]), GRID, box_fit=box_fit
+    )
+    cell = GRID.cell_size
+    assert detections.boxes[0, 2:] == pytest.approx([20 * cell, cell, 0.0], abs=1e-6)
+    assert detections.boxes[1, 2:4] == pytest.approx([cell, cell], abs=1e-6)
+
+
+def test_moment_heading_points_to_the_heavier_half():
+    trapezoid = np.array([[6.0, -1.0], [10.0, -0.4], [10.0, 0.4], [6.0, 1.0]])
+    mask = rasterize_polygon(GRID, trapezoid)
+    detections = postprocess(_class_logits([0.9]), _mask_logits([mask]), GRID, box_fit="moments")
+    assert math.cos(detections.boxes[0, 4]) < -0.99
+
+
+def test_soft_moments_follow_the_probabilities():
+    # A binary square says nothing of a heading; probabilities falling off across its +45 degree
+    # diagonal (every cell still above the threshold) do.
+    mask = np.zeros(GRID.shape, dtype=bool)
+    mask[40:50, 40:50] = True
+    rows, cols = np.nonzero(mask)
+    across = np.abs((rows - 44.5) - (cols - 44.5))  # 0 on the diagonal, 9 at two corners
+    logits = torch.full((1, *GRID.shape), -BIG)
+    logits[0, rows, cols] = torch.from_numpy((6.0 - 0.5 * across).astype(np.float32))
+    binary = postprocess(_class_logits([0.9]), logits, GRID, box_fit="moments").boxes[0]
+    soft = postprocess(_class_logits([0.9]), logits, GRID, box_fit="soft_moments").boxes[0]
+    assert binary[2] == pytest.approx(binary[3])  # a square: its sides, whatever its axis
+    turn = (soft[4] - math.pi / 4 + math.pi / 2) % math.pi - math.pi / 2
+    assert abs(turn) < 0.02
 
 
 def test_box_footprint_option():

@@ -11,14 +11,23 @@ cannot occupy the same ground); each kept mask gets an oriented box and a footpr
   always applied to the class probability, as the paper writes it. On held-out synthetic scenes of
   an under-trained model (docs/results.md), the class probabilities of nearly all kept queries sit
   at 0.95-0.97 and do not rank them; the mask term does.
-* Box ``(x, y, length, width, heading)``: the minimum-area rectangle of the mask's cell corners
-  (`cowin.geometry.hulls_min_area_rects` of their hull), length along the longer side. The
+* Box ``(x, y, length, width, heading)`` (``box_fit``; our reading, §3.5 names no box fit): with
+  ``"soft_moments"`` (the default) the mask's second moments (`moment_boxes`): the heading is the
+  principal axis of its cells weighted by their mask probabilities, the centre and the sides come
+  from the spread of its cells along and across that axis; ``"moments"`` weighs every cell alike;
+  ``"hull"`` is the minimum-area rectangle of the mask's cell corners
+  (`cowin.geometry.hulls_min_area_rects` of their hull). On a few cells of 0.4 m the hull's
+  rectangle can only take the staircase's edge angles (0, 26.6, 45 degrees) and overshoots each
+  side by a fraction of a cell; on the seed-1 scenes where the default was chosen
+  (`python -m experiments.results boxfit`, docs/results/boxfit_world_2h.json) the shipped
+  model's KITTI BEV AP at 0.7 (R40, moderate) is 2.1 with the hull, 15.7 with either moment fit,
+  and the soft fit is ahead at 0.5 (46.0 against 44.2). Length runs along the longer side. A
   rectangle fixes the heading only up to 180 degrees; we point it towards the half of the box
   holding the mask's centre of mass when that centroid lies more than ``heading_margin`` x length
-  from the box centre (a partly seen or tapered mask), and otherwise keep the direction with a
-  non-negative x component (towards +x, the forward direction of most vehicles in a
-  forward-looking ROI). A symmetric mask therefore keeps a 180-degree ambiguity: AP is
-  unaffected, Waymo's mAPH pays for it.
+  from the centre of the least rectangle at that heading that covers the mask (a partly seen or
+  tapered mask), and otherwise keep the direction with a non-negative x component (towards +x,
+  the forward direction of most vehicles in a forward-looking ROI). A symmetric mask therefore
+  keeps a 180-degree ambiguity: AP is unaffected, Waymo's mAPH pays for it.
 * Components (``components="largest"``, the default; our reading, not in the paper): a vehicle's
   footprint is one connected region, so a kept query's binary mask keeps only its 8-connected
   component of largest probability mass (before NMS and the score); an under-trained query often
@@ -58,6 +67,7 @@ from cowin.structures import Predictions
 
 Footprint = Literal["hull", "box"]
 Components = Literal["all", "largest"]
+BoxFit = Literal["hull", "moments", "soft_moments"]
 EIGHT_NEIGHBOURS = np.ones((3, 3), dtype=bool)  # a rotated vehicle's cells touch at corners
 LOGIT_SLACK = 1e-3  # `mask_crops`: far above the sigmoid's rounding, far below any logit scale
 
@@ -73,6 +83,7 @@ class PostprocessConfig:
     components: Components = "largest"  # our reading (module docstring); "all": as predicted
     footprint: Footprint = "hull"
     heading_margin: float = 0.05
+    box_fit: BoxFit = "soft_moments"  # our reading (module docstring): chosen on seed-1 scenes
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -237,9 +248,10 @@ def mask_nms(
 
 
 def _geometry(
-    grid: BevGrid, crops: list[MaskCrop], footprint: Footprint, margin: float
+    grid: BevGrid, crops: list[MaskCrop], footprint: Footprint, margin: float, box_fit: BoxFit
 ) -> tuple[np.ndarray, list[np.ndarray]]:
-    """Each mask's box and footprint; the hull is the footprint and the rectangle's input alike.
+    """Each mask's box and footprint; the hull is the footprint and, with ``box_fit="hull"``, the
+    rectangle's input too.
 
     The hull of a mask's cells is the hull of the outer corners of each row's first and last cell
     (every other corner in the row lies between those), found on the lattice of cell corners in
@@ -254,11 +266,61 @@ def _geometry(
             origin + lattice_hull(np.stack([corners_x, corners_y], axis=1)) * grid.cell_size
         )
         centroids[d] = grid.centre_of(np.stack(crop.cells(), axis=1)).mean(axis=0)
-    boxes = hulls_min_area_rects(hulls)  # (D, 5)
-    for box, centroid in zip(boxes, centroids, strict=True):
-        box[4] = heading_towards(centroid, box, margin)
+    if box_fit == "hull":
+        boxes = hulls_min_area_rects(hulls)  # (D, 5)
+        directions = boxes
+    else:
+        boxes = moment_boxes(grid, crops, soft=box_fit == "soft_moments")  # (D, 5)
+        directions = covering_boxes(hulls, boxes[:, 4])  # the flip rule's box, as for "hull"
+    for box, direction, centroid in zip(boxes, directions, centroids, strict=True):
+        box[4] = heading_towards(centroid, direction, margin)
     polygons = list(bev_corners(boxes)) if footprint == "box" else hulls
     return boxes, polygons
+
+
+def moment_boxes(grid: BevGrid, crops: list[MaskCrop], soft: bool) -> Float[np.ndarray, "D 5"]:
+    """Each mask's box from the second moments of its cells' centres (``box_fit="moments"``).
+
+    The heading is the principal axis of the cells' covariance (with ``soft``, each cell weighted
+    by its mask probability, which carries where inside a border cell the edge runs); the centre
+    is the cells' mean and the sides are ``sqrt(12 var + cell^2)`` along and across that axis:
+    the side of the rectangle whose uniform spread has that variance, with the cell's own spread,
+    so that a row of n cells gets n cell sides exactly and one cell a cell's square. The mask is
+    the cells whose centres lie in the footprint (the targets' rule, `cowin.geometry.raster`), so
+    the moments of a turned rectangle's cells match the rectangle's at any heading, where the
+    least rectangle of their staircase hull can only take the staircase's edge angles (0, 26.6,
+    45 degrees on a few cells) and overshoots each side by up to a cell
+    (tests/postprocess/test_detections.py measures both).
+    """
+    boxes = np.zeros((len(crops), 5))
+    for d, crop in enumerate(crops):
+        centres = grid.centre_of(np.stack(crop.cells(), axis=1))  # (C, 2) metres
+        weights = crop.probs[crop.mask].astype(np.float64) if soft else np.ones(len(centres))
+        mean = weights @ centres / weights.sum()
+        offsets = centres - mean
+        cov = (offsets * weights[:, None]).T @ offsets / weights.sum()  # (2, 2)
+        yaw = 0.5 * math.atan2(2.0 * cov[0, 1], cov[0, 0] - cov[1, 1])  # the major axis
+        axes = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
+        local = (centres - centres.mean(axis=0)) @ axes.T  # (C, 2): along, across
+        boxes[d, :2] = centres.mean(axis=0)
+        boxes[d, 2:4] = np.sqrt(12.0 * (local**2).mean(axis=0) + grid.cell_size**2)
+        boxes[d, 4] = yaw
+    return boxes
+
+
+def covering_boxes(
+    hulls: list[Float[np.ndarray, "_V 2"]], yaws: Float[np.ndarray, " D"]
+) -> Float[np.ndarray, "D 5"]:
+    """The least rectangle at each heading ``yaws[d]`` that covers ``hulls[d]``."""
+    boxes = np.zeros((len(hulls), 5))
+    for d, (hull, yaw) in enumerate(zip(hulls, yaws, strict=True)):
+        axes = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
+        local = hull @ axes.T  # (V, 2)
+        low, high = local.min(axis=0), local.max(axis=0)
+        boxes[d, :2] = ((low + high) / 2) @ axes
+        boxes[d, 2:4] = high - low
+        boxes[d, 4] = yaw
+    return boxes
 
 
 def query_scores(
@@ -294,7 +356,7 @@ def _detections(
     masks = np.zeros((len(found), *grid.shape), dtype=bool)
     for mask, crop in zip(masks, found, strict=True):
         crop.paste(mask)
-    boxes, polygons = _geometry(grid, found, knobs.footprint, knobs.heading_margin)
+    boxes, polygons = _geometry(grid, found, knobs.footprint, knobs.heading_margin, knobs.box_fit)
     return Detections(
         labels=labels[kept].cpu().numpy().astype(np.int64)[index[order]],
         scores=scores[order].astype(np.float64),
