@@ -51,6 +51,8 @@ class TrainConfig:
     # encoder + backbone lr = lr * this. Mask2Former's 0.1 is for ImageNet-pretrained backbones;
     # ours train from scratch (§4 names no pretraining), so 1.0 by default
     backbone_lr_mult: float = 1.0
+    # linear warmup (Mask2Former-style); the convergence study's warmup_50 row: -1.5 mask AP50
+    # on seed 0 at kitti_cpu (docs/results.md), so 200 stays
     warmup_steps: int = 200
     min_lr_ratio: float = 0.01  # the cosine decays to lr * min_lr_ratio
     clip_grad_norm: float = 0.1  # 0 turns clipping off (Mask2Former: 0.01 full model)

@@ -66,11 +66,13 @@ class DecoderConfig:
     # Query selection (two-stage Deformable DETR arXiv 2010.04159, DINO arXiv 2203.03605, Mask
     # DINO arXiv 2206.02777; selection.py): the initial queries are the top num_queries memory
     # tokens by class score, their positions the tokens' own, and the first layer's reference
-    # masks their prediction. Off: the paper is silent, and writes learnt queries (Mask2Former).
+    # masks their prediction. Off: the paper is silent, and writes learnt queries (Mask2Former);
+    # the convergence study's query_selection row: -0.6 mask AP50 on seed 0 (docs/results.md).
     # Needs supervise_initial_queries: that loss is what teaches the pixel decoder to propose.
     query_selection: bool = False
     # Denoising queries in training (DN-DETR arXiv 2203.01305, DINO, Mask DINO; denoising.py):
-    # noised ground truth, reconstructed without matching. Off: the paper is silent.
+    # noised ground truth, reconstructed without matching. Off: the paper is silent; the
+    # convergence study's denoising row: +1.7 mask AP50 on seed 0, its second seed not run yet.
     denoising: bool = False
     denoising_groups: int = 5  # DN-DETR's 5 groups (its ``scalar``)
     label_noise: float = 0.2  # DN-DETR's label flipping probability (``label_noise_scale``)

@@ -60,9 +60,13 @@ class LossConfig:
     cost_dice: float = 5.0
     num_points: int = 12_544  # mask points per (prediction, target) pair in the loss
     match_points: int = 12_544  # points shared by all predictions and targets for matching
-    oversample: float = 3.0  # importance sampling (Mask2Former)
+    # importance sampling (Mask2Former); the study's cheap_loss row (3,136 uniform points, no
+    # oversampling): -7.2 mask AP50 on seed 0 (docs/results.md)
+    oversample: float = 3.0
     importance: float = 0.75
-    deep_supervision: bool = True  # a loss on every decoder layer's prediction
+    # A loss on every decoder layer's prediction (Mask2Former); the convergence study's
+    # last_layer_only row: -2.6 mask AP50 on seed 0 at kitti_cpu (docs/results.md)
+    deep_supervision: bool = True
     # Every cell centre, once, instead of random points in both the matcher and the loss: exact
     # (bilinear sampling at a centre is the cell's value), for tests and small maps.
     all_cells: bool = False

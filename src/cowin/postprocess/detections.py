@@ -301,8 +301,8 @@ def moment_boxes(grid: BevGrid, crops: list[MaskCrop], soft: bool) -> Float[np.n
         cov = (offsets * weights[:, None]).T @ offsets / weights.sum()  # (2, 2)
         yaw = 0.5 * math.atan2(2.0 * cov[0, 1], cov[0, 0] - cov[1, 1])  # the major axis
         axes = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
-        local = (centres - centres.mean(axis=0)) @ axes.T  # (C, 2): along, across
         boxes[d, :2] = centres.mean(axis=0)
+        local = (centres - boxes[d, :2]) @ axes.T  # (C, 2): along, across
         boxes[d, 2:4] = np.sqrt(12.0 * (local**2).mean(axis=0) + grid.cell_size**2)
         boxes[d, 4] = yaw
     return boxes
