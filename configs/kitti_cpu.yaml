@@ -19,7 +19,8 @@ train:
   batch_size: 2
   # 3e-4: the paper gives no learning rate; every published row ran with it, so it stays here.
   # The convergence study (docs/results.md, experiments/study.py) found 1e-3 ahead on both seeds
-  # at 1,800 steps (+5.5 and +4.7 mask AP50): a new recipe takes it with --set train.lr=1.0e-3.
+  # at 1,800 steps (+5.5 and +4.7 mask AP50), and 2e-3 too (+5.6 and +6.4): a new recipe takes
+  # one with --set train.lr=... (the 2-hour row took 1e-3, before 2e-3 had run).
   lr: 3.0e-4
   warmup_steps: 200
   min_lr_ratio: 0.05
