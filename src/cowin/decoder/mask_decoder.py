@@ -72,7 +72,7 @@ class DecoderConfig:
     query_selection: bool = False
     # Denoising queries in training (DN-DETR arXiv 2203.01305, DINO, Mask DINO; denoising.py):
     # noised ground truth, reconstructed without matching. Off: the paper is silent; the
-    # convergence study's denoising row: +1.7 mask AP50 on seed 0, its second seed not run yet.
+    # convergence study's denoising row: +1.7 mask AP50 on seed 0, -2.7 on seed 1: not kept.
     denoising: bool = False
     denoising_groups: int = 5  # DN-DETR's 5 groups (its ``scalar``)
     label_noise: float = 0.2  # DN-DETR's label flipping probability (``label_noise_scale``)
