@@ -141,13 +141,11 @@ def test_world_probes_change_one_thing() -> None:
     )
 
 
-def test_the_probes_take_config_overrides() -> None:
+def test_the_probes_take_config_overrides(monkeypatch) -> None:
     """``--set`` reaches the checkpoint the probes load (the hull column of issue 26's targets)."""
-    sys.path.insert(0, str(REPO))
-    try:
-        from experiments.sim2real import Probe
-    finally:
-        sys.path.remove(str(REPO))
+    monkeypatch.syspath_prepend(str(REPO))  # experiments is the repository's package
+    from experiments.sim2real import Probe
+
     shipped = REPO / "checkpoints" / "cowin_synthetic.pt"
     assert Probe(shipped, "cpu").predictor.cfg.postprocess.box_fit == "soft_moments"
     hull = Probe(shipped, "cpu", ("postprocess.box_fit=hull",))

@@ -257,20 +257,22 @@ def _geometry(
     (every other corner in the row lies between those), found on the lattice of cell corners in
     integers (`lattice_hull`) and then put in metres: one float per lattice corner."""
     origin = np.array([grid.x_range[0], grid.y_range[0]])
-    hulls, centroids = [], np.zeros((len(crops), 2))
-    for d, crop in enumerate(crops):
+    hulls, centres = [], []
+    for crop in crops:
         rows, first, last = crop.row_ends()
         corners_x = np.concatenate([first, first, last + 1, last + 1])
         corners_y = np.concatenate([rows, rows + 1, rows, rows + 1])
         hulls.append(
             origin + lattice_hull(np.stack([corners_x, corners_y], axis=1)) * grid.cell_size
         )
-        centroids[d] = grid.centre_of(np.stack(crop.cells(), axis=1)).mean(axis=0)
+        centres.append(grid.centre_of(np.stack(crop.cells(), axis=1)))  # (C, 2) metres
+    centroids = np.array([cells.mean(axis=0) for cells in centres]).reshape(-1, 2)  # (D, 2)
     if box_fit == "hull":
         boxes = hulls_min_area_rects(hulls)  # (D, 5)
         directions = boxes
     else:
-        boxes = moment_boxes(grid, crops, soft=box_fit == "soft_moments")  # (D, 5)
+        weights = [crop.probs[crop.mask] if box_fit == "soft_moments" else None for crop in crops]
+        boxes = moment_boxes(centres, centroids, weights, grid.cell_size)  # (D, 5)
         directions = covering_boxes(hulls, boxes[:, 4])  # the flip rule's box, as for "hull"
     for box, direction, centroid in zip(boxes, directions, centroids, strict=True):
         box[4] = heading_towards(centroid, direction, margin)
@@ -278,32 +280,34 @@ def _geometry(
     return boxes, polygons
 
 
-def moment_boxes(grid: BevGrid, crops: list[MaskCrop], soft: bool) -> Float[np.ndarray, "D 5"]:
-    """Each mask's box from the second moments of its cells' centres (``box_fit="moments"``).
+def moment_boxes(
+    centres: list[Float[np.ndarray, "_C 2"]],
+    centroids: Float[np.ndarray, "D 2"],
+    weights: list[Float[np.ndarray, " _C"] | None],
+    cell_size: float,
+) -> Float[np.ndarray, "D 5"]:
+    """Each mask's box from the second moments of its cells' ``centres`` (``box_fit="moments"``).
 
-    The heading is the principal axis of the cells' covariance (with ``soft``, each cell weighted
-    by its mask probability, which carries where inside a border cell the edge runs); the centre
-    is the cells' mean and the sides are ``sqrt(12 var + cell^2)`` along and across that axis:
-    the side of the rectangle whose uniform spread has that variance, with the cell's own spread,
-    so that a row of n cells gets n cell sides exactly and one cell a cell's square. The mask is
-    the cells whose centres lie in the footprint (the targets' rule, `cowin.geometry.raster`), so
-    the moments of a turned rectangle's cells match the rectangle's at any heading, where the
-    least rectangle of their staircase hull can only take the staircase's edge angles (0, 26.6,
-    45 degrees on a few cells) and overshoots each side by up to a cell
-    (tests/postprocess/test_detections.py measures both).
+    The heading is the principal axis of the cells' covariance (with ``weights``, each cell
+    weighted by its mask probability, which carries where inside a border cell the edge runs:
+    ``"soft_moments"``); the centre is the cells' mean (``centroids``) and the sides are
+    ``sqrt(12 var + cell^2)`` along and across that axis: the side of the rectangle whose uniform
+    spread has that variance, with the cell's own spread, so that a row of n cells gets n cell
+    sides exactly and one cell a cell's square. The mask is the cells whose centres lie in the
+    footprint (the targets' rule, `cowin.geometry.raster`), so the moments of a turned rectangle's
+    cells match the rectangle's at any heading, where the least rectangle of their staircase hull
+    can only take the staircase's edge angles (0, 26.6, 45 degrees on a few cells) and overshoots
+    each side by up to a cell (tests/postprocess/test_detections.py measures both).
     """
-    boxes = np.zeros((len(crops), 5))
-    for d, crop in enumerate(crops):
-        centres = grid.centre_of(np.stack(crop.cells(), axis=1))  # (C, 2) metres
-        weights = crop.probs[crop.mask].astype(np.float64) if soft else np.ones(len(centres))
-        mean = weights @ centres / weights.sum()
-        offsets = centres - mean
-        cov = (offsets * weights[:, None]).T @ offsets / weights.sum()  # (2, 2)
+    boxes = np.zeros((len(centres), 5))
+    for d, (cells, weight) in enumerate(zip(centres, weights, strict=True)):
+        w = np.ones(len(cells)) if weight is None else weight.astype(np.float64)
+        offsets = cells - w @ cells / w.sum()
+        cov = (offsets * w[:, None]).T @ offsets / w.sum()  # (2, 2)
         yaw = 0.5 * math.atan2(2.0 * cov[0, 1], cov[0, 0] - cov[1, 1])  # the major axis
-        axes = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
-        boxes[d, :2] = centres.mean(axis=0)
-        local = (centres - boxes[d, :2]) @ axes.T  # (C, 2): along, across
-        boxes[d, 2:4] = np.sqrt(12.0 * (local**2).mean(axis=0) + grid.cell_size**2)
+        local = (cells - centroids[d]) @ _axes(yaw).T  # (C, 2): along, across
+        boxes[d, :2] = centroids[d]
+        boxes[d, 2:4] = np.sqrt(12.0 * (local**2).mean(axis=0) + cell_size**2)
         boxes[d, 4] = yaw
     return boxes
 
@@ -314,13 +318,18 @@ def covering_boxes(
     """The least rectangle at each heading ``yaws[d]`` that covers ``hulls[d]``."""
     boxes = np.zeros((len(hulls), 5))
     for d, (hull, yaw) in enumerate(zip(hulls, yaws, strict=True)):
-        axes = np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
+        axes = _axes(yaw)
         local = hull @ axes.T  # (V, 2)
         low, high = local.min(axis=0), local.max(axis=0)
         boxes[d, :2] = ((low + high) / 2) @ axes
         boxes[d, 2:4] = high - low
         boxes[d, 4] = yaw
     return boxes
+
+
+def _axes(yaw: float) -> Float[np.ndarray, "2 2"]:
+    """Rows: the unit vectors along and across heading ``yaw``."""
+    return np.array([[math.cos(yaw), math.sin(yaw)], [-math.sin(yaw), math.cos(yaw)]])
 
 
 def query_scores(
