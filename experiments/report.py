@@ -7,6 +7,7 @@ same files.
 
 import json
 import math
+import re
 from pathlib import Path
 
 # (JSON name, the row's label, its config) in the order of the paper's Table 4 (§4.4)
@@ -108,11 +109,11 @@ NEW_WORLD = ("world", "baseline_world", "world_2h", "long_newval")
 
 # The post-processing of every row, spelled out because a checkpoint carries the postprocess
 # section it was trained with: "ours" = the defaults of cowin.postprocess.detections (Mask2Former's
-# instance score, the heaviest connected piece of each mask), "literal" = the paper's §3.5 alone.
-# experiments/results.py passes them to the cowin commands.
+# instance score, the heaviest connected piece of each mask, no mask under 3 m2), "literal" = the
+# paper's §3.5 alone. experiments/results.py passes them to the cowin commands.
 POSTPROCESS = {
-    "ours": {"mask_score": True, "components": "largest"},
-    "literal": {"mask_score": False, "components": "all"},
+    "ours": {"mask_score": True, "components": "largest", "min_mask_area": 3.0},
+    "literal": {"mask_score": False, "components": "all", "min_mask_area": 0.0},
 }
 
 
@@ -127,7 +128,9 @@ def periodic_post(run: dict) -> str:
         "mask_score": bool(post.get("mask_score")),
         "components": post.get("components", "all"),
     }
-    names = [name for name, settings in POSTPROCESS.items() if settings == found]
+    # training-time validation predates min_mask_area: the two knobs of that time name it
+    names = [name for name, settings in POSTPROCESS.items()
+             if {key: settings[key] for key in found} == found]  # fmt: skip
     return names[0] if names else f"mask_score {found['mask_score']}, {found['components']}"
 
 
@@ -156,19 +159,21 @@ def training_table(folder: Path, models: tuple[str, ...] = ALL) -> list[str]:
 
 def val_table(folder: Path, models: tuple[str, ...] = ALL) -> list[str]:
     lines = [
-        "| row | mask AP | mask AP50 | mask AP70 | mIoU | vehicle IoU | GT | predictions | JSON |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| row | smallest mask | mask AP | mask AP50 | mask AP70 | mIoU | vehicle IoU | GT "
+        "| predictions | JSON |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name, label, _ in MODELS:
         if name not in models:
             continue
         result = _load(folder, f"val_{name}")
         if result is None:
-            lines.append(f"| {label} | not run | | | | | | | |")
+            lines.append(f"| {label} | | not run | | | | | | | |")
             continue
         m = result["metrics"]
         lines.append(
-            f"| {label} | {_num(m['mask_ap'])} | {_num(m['mask_ap50'])} | {_num(m['mask_ap70'])} "
+            f"| {label} | {smallest_mask(result)} | {_num(m['mask_ap'])} | {_num(m['mask_ap50'])} "
+            f"| {_num(m['mask_ap70'])} "
             f"| {_num(m['miou'])} | {_num(m['iou_vehicle'])} | {m['num_gt']:.0f} "
             f"| {m['num_pred']:.0f} | `docs/results/val_{name}.json` |"
         )
@@ -219,22 +224,34 @@ def box_fit(result: dict) -> str:
     return result.get("postprocess", {}).get("box_fit", "hull")
 
 
+def smallest_mask(result: dict) -> str:
+    """The smallest kept mask of a result JSON: from its ``postprocess`` record, else from the
+    ``--set`` of its command; files written before ``postprocess.min_mask_area`` kept every mask."""
+    area = result.get("postprocess", {}).get("min_mask_area")
+    if area is None:
+        commands = result.get("commands") or [result.get("command", "")]
+        found = re.findall(r"postprocess\.min_mask_area=([0-9.]+)", " ".join(commands))
+        area = float(found[-1]) if found else 0.0
+    return "every mask" if area == 0 else f"{area:g} m2"
+
+
 def kitti_table(folder: Path, prefix: str, models: tuple[str, ...]) -> list[str]:
     lines = [
-        "| row | box fit | overlap | BEV easy | BEV moderate | BEV hard | 3D easy | 3D moderate "
-        "| 3D hard |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| row | box fit | smallest mask | overlap | BEV easy | BEV moderate | BEV hard | 3D easy "
+        "| 3D moderate | 3D hard |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for name in models:
         result = _load(folder, f"{prefix}_{name}")
         if result is None:
-            lines.append(f"| {LABELS[name]} | | not run | | | | | | |")
+            lines.append(f"| {LABELS[name]} | | | not run | | | | | | |")
             continue
         scores = result["kitti"] if prefix == "real" else result
+        fit = f"{box_fit(result)} | {smallest_mask(result)}"
         for overlap in ("0.7", "0.5"):
             car = scores[f"overlap_{overlap}"]
             cells = " | ".join(_num(v, 2) for metric in ("bev", "3d") for v in car[metric]["R40"])
-            lines.append(f"| {LABELS[name]} | {box_fit(result)} | {overlap} | {cells} |")
+            lines.append(f"| {LABELS[name]} | {fit} | {overlap} | {cells} |")
     return lines
 
 
@@ -259,6 +276,27 @@ def boxfit_table(folder: Path, name: str = "world_2h") -> list[str]:
         cells = [_num(scores[f"overlap_{o}"][m]["R40"][1], 2) for m in ("bev", "3d")
                  for o in ("0.7", "0.5")]  # fmt: skip
         lines.append(f"| {BOX_FIT_LABELS.get(fit, fit)} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def minarea_table(folder: Path, name: str = "world_2h") -> list[str]:
+    """KITTI BEV / 3D AP (R40, moderate) and mask AP50 of each smallest kept mask on the seed-1
+    scenes where the default was chosen, from ``docs/results/minarea_NAME.json``."""
+    result = _load(folder, f"minarea_{name}")
+    if result is None:
+        return ["not run"]
+    lines = [
+        "| smallest mask kept | BEV 0.7 | BEV 0.5 | 3D 0.7 | mask AP50, train half | mask AP50, "
+        "val half | mask AP, val half |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for area, row in result["areas"].items():
+        kitti = [_num(row[f"overlap_{o}"][m]["R40"][1], 2) for m, o in
+                 (("bev", "0.7"), ("bev", "0.5"), ("3d", "0.7"))]  # fmt: skip
+        masks = [_num(row["masks_train"]["mask_ap50"], 1), _num(row["masks_val"]["mask_ap50"], 1),
+                 _num(row["masks_val"]["mask_ap"], 1)]  # fmt: skip
+        label = "every mask" if float(area) == 0 else f"{area} m2"
+        lines.append(f"| {label} | " + " | ".join(kitti + masks) + " |")
     return lines
 
 
@@ -674,8 +712,9 @@ WORLD_CHECKS = (
 WORLD_PROBES = (
     ("old world's weights", "old_world"),
     ("new world, 5,400 steps", "world"),
-    ("2-hour row, hull boxes", "world_2h_hull"),
-    ("2-hour row, moment boxes", "world_2h"),
+    ("2-hour row, hull boxes, every mask", "world_2h_hull"),
+    ("2-hour row, moment boxes, every mask", "world_2h_every_mask"),
+    ("2-hour row, moment boxes, masks >= 3 m2", "world_2h"),
 )
 # the results page adds the baseline trained on the new world (the model card: the shipped only)
 PAGE_WORLD_PROBES = (*WORLD_PROBES, ("the baseline, new world", "baseline_world"))
@@ -922,6 +961,7 @@ def write_report(folder: Path, page: Path) -> None:
         sim2real="\n".join(sim2real_table(folder, real)),
         tune="\n".join(tune_table(folder)),
         boxfit="\n".join(boxfit_table(folder)),
+        minarea="\n".join(minarea_table(folder)),
         post="\n".join(
             val_table(folder, ("cowin", "cowin_literal", "baseline", "baseline_literal"))
         ),

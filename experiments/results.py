@@ -12,6 +12,7 @@ command lines, the numbers, the wall time and the machine; ``report`` then write
     python -m experiments.results waymo   NAME CHECKPOINT       # Waymo-layout val (issue 13)
     python -m experiments.results tune    NAME CHECKPOINT       # post-processing, seed-1 scenes
     python -m experiments.results boxfit  NAME CHECKPOINT       # box fits, seed-1 scenes (KITTI AP)
+    python -m experiments.results minarea NAME CHECKPOINT       # smallest mask kept, seed-1 scenes
     python -m experiments.results ship    NAME RUN_DIR          # checkpoints/cowin_synthetic.pt
     python -m experiments.results report                        # docs/results.md and its plots
 
@@ -246,12 +247,14 @@ def waymo(name: str, checkpoint: Path, root: Path, work: Path, post: tuple[str, 
 
 # -------------------------------------------------------------------------------------- tune
 TUNE_SEED, TUNE_SCENES = 1, 60  # neither training (seed 0) nor validation draws these scenes
+# Every mask kept, as when these readings were chosen (the smallest-mask rule came later: `minarea`)
 TUNE_VARIANTS = {
     "literal (class score, whole mask)": {"mask_score": False, "components": "all"},
     "mask score only": {"mask_score": True, "components": "all"},
     "largest piece only": {"mask_score": False, "components": "largest"},
     "ours (both)": {"mask_score": True, "components": "largest"},
 }
+TUNE_VARIANTS = {name: v | {"min_mask_area": 0.0} for name, v in TUNE_VARIANTS.items()}
 
 
 def tune_scenes(work: Path) -> tuple[Path, tuple[str, ...]]:
@@ -297,13 +300,10 @@ def boxfit(name: str, checkpoint: Path, work: Path) -> None:
     root, generate = tune_scenes(work)
     start, fits, commands = time.perf_counter(), {}, [line(*generate)]
     for fit in BOX_FITS:
-        out = work / f"boxfit-{name}-{fit}"
-        predict = ("predict", "--checkpoint", str(checkpoint), "--format", "kitti", "--root",
-                   str(root), "--split", "all", "--out", str(out), *post_sets(),
-                   "--set", f"postprocess.box_fit={fit}", "--no-progress")  # fmt: skip
-        cowin(*predict)
-        fits[fit] = kitti_scores(root / "training", out / "kitti")
-        commands += [line(*predict), *fits[fit].pop("commands")]
+        # every mask kept, as when the fit was chosen (the smallest-mask rule came later)
+        sets = post_sets(POSTPROCESS["ours"] | {"min_mask_area": 0.0, "box_fit": fit})
+        fits[fit] = tune_kitti(checkpoint, root, work / f"boxfit-{name}-{fit}", sets)
+        commands += fits[fit].pop("commands")
     write(
         f"boxfit_{name}",
         {
@@ -314,6 +314,81 @@ def boxfit(name: str, checkpoint: Path, work: Path) -> None:
             "fits": fits,
         },
     )
+
+
+def tune_kitti(checkpoint: Path, root: Path, out: Path, sets: tuple[str, ...]) -> dict:
+    """KITTI BEV / 3D AP (`kitti_scores`) of ``checkpoint`` on the tune scenes at ``root`` under
+    the ``--set`` options ``sets``, its predictions written under ``out``; with the commands."""
+    predict = ("predict", "--checkpoint", str(checkpoint), "--format", "kitti", "--root",
+               str(root), "--split", "all", "--out", str(out), *sets, "--no-progress")  # fmt: skip
+    cowin(*predict)
+    scores = kitti_scores(root / "training", out / "kitti")
+    return scores | {"commands": [line(*predict), *scores["commands"]]}
+
+
+MIN_MASK_AREAS = (0.0, 1.0, 2.0, 3.0, 4.0)  # m2, postprocess.min_mask_area
+
+
+def minarea(name: str, checkpoint: Path, work: Path) -> None:
+    """The smallest kept mask (``postprocess.min_mask_area``) compared on the seed-1 scenes of
+    `tune`, where its default was chosen: KITTI BEV / 3D AP over the whole folder and mask AP on
+    both halves of its split (``cowin evaluate checkpoint``)."""
+    root, generate = tune_scenes(work)
+    start, areas, commands = time.perf_counter(), {}, [line(*generate)]
+    for area in MIN_MASK_AREAS:
+        sets = post_sets(POSTPROCESS["ours"] | {"min_mask_area": area})
+        row = tune_kitti(checkpoint, root, work / f"minarea-{name}-{area:g}", sets)
+        commands += row.pop("commands")
+        for split in ("train", "val"):
+            args = ("evaluate", "checkpoint", "--checkpoint", str(checkpoint), "--data",
+                    str(root), "--split", split, *sets, "--json")  # fmt: skip
+            row[f"masks_{split}"] = cowin_json(*args)["metrics"]
+            commands.append(line(*args))
+        areas[f"{area:g}"] = row
+    write(
+        f"minarea_{name}",
+        {
+            "commands": commands,
+            "seconds": time.perf_counter() - start,
+            "machine": machine(),
+            "frames": TUNE_SCENES,
+            "mask_areas": mask_areas(checkpoint),
+            "areas": areas,
+        },
+    )
+
+
+def mask_areas(checkpoint: Path) -> dict:
+    """The areas (m2) of the masks ``checkpoint`` keeps on the seed-1 scenes (its own
+    post-processing, every mask kept), split by whether the detection's box matches a vehicle
+    (any number of points) at BEV IoU >= 0.5; with how many of each fall under each area of
+    `MIN_MASK_AREAS`. In process: the scenes are the tune folder's frames (the same seeds)."""
+    import numpy as np
+
+    from cowin.data.synth.sequence import generate_sequence
+    from experiments import probe_metrics as pm
+    from experiments.sim2real import Probe, synthetic_truth
+
+    probe = Probe(checkpoint, "cpu", ("postprocess.min_mask_area=0",))
+    cell = probe.predictor.cfg.model.grid.cell_size
+    found: dict[str, list[float]] = {"matched": [], "unmatched": []}
+    for scene in range(TUNE_SCENES):
+        scan = next(generate_sequence(TUNE_SEED, scene, 1))
+        gt, _ = synthetic_truth(probe, scan, 1)
+        detections, keep = probe.detect(scan.frame.points)
+        boxes = detections.boxes[keep][:, [0, 1, 3, 4, 6]].reshape(-1, 5)
+        best = pm.ious(boxes, gt).max(axis=1) if len(gt) else np.zeros(len(boxes))
+        for mask, iou in zip(detections.masks[keep], best, strict=True):
+            found["matched" if iou >= 0.5 else "unmatched"].append(float(mask.sum()) * cell**2)
+    return {
+        kind: {
+            "count": len(areas),
+            "percentiles_5_25_50": np.percentile(areas, [5, 25, 50]).tolist() if areas else [],
+            "smallest": min(areas, default=None),
+            "under": {f"{a:g}": int(np.sum(np.asarray(areas) < a)) for a in MIN_MASK_AREAS[1:]},
+        }
+        for kind, areas in found.items()
+    }
 
 
 # -------------------------------------------------------------------------------------- ship
@@ -362,7 +437,7 @@ def main() -> None:
         if what == "train":
             p.add_argument("--config", required=True, help="the config the run was started with")
             p.add_argument("--data", default="synthetic", help="the run's --data (a folder)")
-    for what in ("val", "kitti", "real", "waymo", "tune", "boxfit"):
+    for what in ("val", "kitti", "real", "waymo", "tune", "boxfit", "minarea"):
         p = sub.add_parser(what)
         p.add_argument("name"), p.add_argument("checkpoint", type=Path)
         p.add_argument("--work", type=Path, default=REPO / "runs" / "results")
@@ -393,6 +468,8 @@ def main() -> None:
         tune(args.name, args.checkpoint, args.work)
     elif args.what == "boxfit":
         boxfit(args.name, args.checkpoint, args.work)
+    elif args.what == "minarea":
+        minarea(args.name, args.checkpoint, args.work)
     else:
         write_report(RESULTS, REPO / "docs" / "results.md")
 

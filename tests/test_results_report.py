@@ -40,8 +40,8 @@ def test_tables_come_from_the_files(report, tmp_path: Path) -> None:
     page = tmp_path / "results.md"
     report.write_report(tmp_path, page)
     text = page.read_text()
-    assert "| Co-Win (full) | 1.0 | 87.2 | 12.5 | 60.0 | 30.0 | 123 | 45 |" in text
-    assert "| + AFN | not run |" in text  # a row without a file says so
+    assert "| Co-Win (full) | every mask | 1.0 | 87.2 | 12.5 | 60.0 | 30.0 | 123 | 45 |" in text
+    assert "| + AFN | | not run |" in text  # a row without a file says so
     assert "| Co-Win mask AP50 >= 85 | 87.2 | met |" in text
     assert "| Co-Win mask AP70 >= baseline + 5 (same schedule) | 6.5 | met |" in text
     assert "| 0.812 | met |" in text
@@ -180,8 +180,38 @@ def test_kitti_table_names_the_box_fit_and_older_files_are_the_hull(report, tmp_
     (tmp_path / "kitti_world_2h.json").write_text(json.dumps(moments))
     lines = report.kitti_table(tmp_path, "kitti", ("world", "world_2h"))
     world, shipped = report.LABELS["world"], report.LABELS["world_2h"]
-    assert f"| {world} | hull | 0.7 | 1.00 | 2.00 | 3.00 | 4.00 | 5.00 | 6.00 |" in lines
-    assert f"| {shipped} | soft_moments | 0.5 | 7.00 | 8.00 | 9.00 | 1.00 | 2.00 | 3.00 |" in lines
+    assert (
+        f"| {world} | hull | every mask | 0.7 | 1.00 | 2.00 | 3.00 | 4.00 | 5.00 | 6.00 |" in lines
+    )
+    row = (
+        f"| {shipped} | soft_moments | every mask | 0.5 | 7.00 | 8.00 | 9.00 | 1.00 | 2.00 | 3.00 |"
+    )
+    assert row in lines
+
+
+def test_the_smallest_mask_comes_from_the_record_or_the_command(report) -> None:
+    assert report.smallest_mask({"postprocess": {"min_mask_area": 3.0}}) == "3 m2"
+    assert report.smallest_mask({"postprocess": {"min_mask_area": 0.0}}) == "every mask"
+    val = {"command": "cowin evaluate checkpoint --set postprocess.min_mask_area=2.5 --json"}
+    assert report.smallest_mask(val) == "2.5 m2"
+    kitti = {"commands": ["cowin generate", "cowin predict --set postprocess.min_mask_area=3.0"]}
+    assert report.smallest_mask(kitti) == "3 m2"
+    assert report.smallest_mask({"command": "cowin evaluate checkpoint --json"}) == "every mask"
+
+
+def test_minarea_table_reads_each_area(report, tmp_path: Path) -> None:
+    def row(bev7: float, bev5: float, ap50: float) -> dict:
+        car = {"overlap_0.7": _car([9, bev7, 9], [9, 1.5, 9]),
+               "overlap_0.5": _car([9, bev5, 9], [9, 9, 9])}  # fmt: skip
+        masks = {"mask_ap50": ap50, "mask_ap": ap50 / 4}
+        return car | {"masks_train": masks, "masks_val": masks}
+
+    areas = {"0": row(15.5, 46.0, 37.25), "3": row(16.75, 48.75, 39.75)}
+    (tmp_path / "minarea_world_2h.json").write_text(json.dumps({"areas": areas}))
+    lines = report.minarea_table(tmp_path)
+    assert "| every mask | 15.50 | 46.00 | 1.50 | 37.2 | 37.2 | 9.3 |" in lines
+    assert "| 3 m2 | 16.75 | 48.75 | 1.50 | 39.8 | 39.8 | 9.9 |" in lines
+    assert report.minarea_table(tmp_path, "baseline") == ["not run"]
 
 
 def test_realtime_accuracy_is_compared_on_one_schedule(report, tmp_path: Path) -> None:
@@ -300,14 +330,16 @@ def test_the_world_targets_read_the_probe_files_and_say_met_or_missed(
     lines = report.world_table(tmp_path)
     assert lines[0] == (
         "| target | goal | old world's weights | verdict | new world, 5,400 steps | verdict "
-        "| 2-hour row, hull boxes | verdict | 2-hour row, moment boxes | verdict |"
+        "| 2-hour row, hull boxes, every mask | verdict | 2-hour row, moment boxes, every mask "
+        "| verdict | 2-hour row, moment boxes, masks >= 3 m2 | verdict |"
     )
     rows = {line.split(" | ")[0][2:]: line.split(" | ")[2:] for line in lines[2:]}
     kitti_ap, kitti_fp, yaw = (f"genuine KITTI: {what}" for what in (
         "BEV AP50, vehicles >= 10 points", "false positives per frame (score >= 0.5)",
         "median yaw error of matched cars (deg)"))  # fmt: skip
     # no old-world file and no 2-hour files here
-    assert rows[kitti_ap] == ["not run", "n/a", "0.75", "met", "not run", "n/a", "not run", "n/a |"]
+    assert rows[kitti_ap] == ["not run", "n/a", "0.75", "met", *["not run", "n/a"] * 2,
+                              "not run", "n/a |"]  # fmt: skip
     assert rows[kitti_fp][2:4] == ["2.50", "missed"]  # at most 2: missed
     assert rows[yaw][2:4] == ["n/a", "n/a"]  # no value: no verdict
     assert rows["each vehicle turned 30 deg: recall of the unturned"][2:4] == ["0.95", "met"]
@@ -370,7 +402,8 @@ def test_the_page_adds_the_baseline_column_to_the_world_targets(report, tmp_path
     report.write_report(tmp_path, page)
     header = (
         "| target | goal | old world's weights | verdict | new world, 5,400 steps | verdict "
-        "| 2-hour row, hull boxes | verdict | 2-hour row, moment boxes | verdict |"
+        "| 2-hour row, hull boxes, every mask | verdict | 2-hour row, moment boxes, every mask "
+        "| verdict | 2-hour row, moment boxes, masks >= 3 m2 | verdict |"
     )
     assert f"{header} the baseline, new world | verdict |" in page.read_text()
     assert "| 1.25 | met |" in page.read_text()  # at most 2 false positives a frame

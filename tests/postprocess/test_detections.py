@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 import torch
 
+from cowin.errors import ConfigError
 from cowin.geometry import BevGrid, bev_corners, polygon_area, rasterize_polygon
 from cowin.postprocess import postprocess
 from cowin.postprocess.detections import EIGHT_NEIGHBOURS, MaskCrop, mask_crops, mask_nms
@@ -105,6 +106,36 @@ def test_mask_score_option():
     assert weighted.scores[0] == pytest.approx(0.9 * 0.8, abs=1e-5)
 
 
+def test_masks_under_the_smallest_area_are_dropped():
+    speck = np.zeros(GRID.shape, dtype=bool)
+    speck[10:14, 20:25] = True  # 20 cells of 0.2 m: 0.8 m2
+    masks = [_mask(CAR), speck]
+    logits, scores = _mask_logits(masks), _class_logits([0.9, 0.95])
+    assert len(postprocess(scores, logits, GRID, min_mask_area=0.0).labels) == 2  # every mask
+    for kept in (postprocess(scores, logits, GRID, min_mask_area=1.0),
+                 postprocess(scores, logits, GRID)):  # the default, 3 m2 # fmt: skip
+        assert len(kept.labels) == 1 and np.array_equal(kept.masks[0], masks[0])
+    assert len(postprocess(scores, logits, GRID, min_mask_area=0.8).labels) == 2  # 0.8 m2 stays
+    assert len(postprocess(scores, logits, GRID, min_mask_area=20.0).labels) == 0
+    with pytest.raises(ConfigError, match=r"postprocess.min_mask_area must be >= 0 m2, got -1"):
+        postprocess(scores, logits, GRID, min_mask_area=-1.0)
+
+
+def test_the_smallest_area_counts_the_kept_component_only():
+    # A query over CAR and a far speck: the speck is not its largest piece, and the area rule
+    # sees CAR's cells alone; with every piece kept the two together pass a larger bound.
+    speck = np.zeros(GRID.shape, dtype=bool)
+    speck[80:84, 80:85] = True
+    logits = _mask_logits([_mask(CAR) | speck])
+    area = _mask(CAR).sum() * GRID.cell_size**2
+    largest = postprocess(_class_logits([0.9]), logits, GRID, min_mask_area=area + 0.4)
+    assert len(largest.labels) == 0
+    every = postprocess(
+        _class_logits([0.9]), logits, GRID, min_mask_area=area + 0.4, components="all"
+    )
+    assert len(every.labels) == 1
+
+
 HALF_CAR = (14.0, -5.0, 2.2, 1.8, 0.0)  # far from CAR, half its length
 
 
@@ -136,7 +167,7 @@ def test_largest_component_joins_diagonal_cells():
     mask = np.zeros(GRID.shape, dtype=bool)
     mask[10, 10] = mask[11, 11] = mask[12, 12] = True  # touching at corners only: one piece
     mask[30, 30] = True  # a single far cell: a second, lighter piece
-    detections = postprocess(_class_logits([0.9]), _mask_logits([mask]), GRID)
+    detections = postprocess(_class_logits([0.9]), _mask_logits([mask]), GRID, min_mask_area=0.0)
     expected = mask.copy()
     expected[30, 30] = False
     assert np.array_equal(detections.masks[0], expected)
@@ -208,8 +239,12 @@ def test_moment_box_of_a_row_of_cells_and_of_one_cell(box_fit):
     row[50, 40:60] = True  # 20 cells along x: 4 m by 0.2 m
     one = np.zeros(GRID.shape, dtype=bool)
     one[10, 10] = True
-    detections = postprocess(
-        _class_logits([0.9, 0.8]), _mask_logits([row, one]), GRID, box_fit=box_fit
+    detections = postprocess(  # specks: below the default smallest mask
+        _class_logits([0.9, 0.8]),
+        _mask_logits([row, one]),
+        GRID,
+        box_fit=box_fit,
+        min_mask_area=0.0,
     )
     cell = GRID.cell_size
     assert detections.boxes[0, 2:] == pytest.approx([20 * cell, cell, 0.0], abs=1e-6)

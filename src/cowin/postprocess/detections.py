@@ -33,6 +33,16 @@ cannot occupy the same ground); each kept mask gets an oriented box and a footpr
   component of largest probability mass (before NMS and the score); an under-trained query often
   spreads over several vehicles, and the hull of all its pieces then covers none of them.
   ``"all"`` keeps the mask as predicted (the paper's literal reading).
+* Smallest mask (``min_mask_area``, m2; our reading, not in the paper): a kept query whose binary
+  mask (after the component rule) covers less ground is dropped before the score and NMS. The
+  targets are whole vehicle footprints (KITTI's boxes), so no vehicle's mask is a cell or two;
+  such specks are what an under-trained model scores on clutter and ground. The default, 3 m2,
+  was chosen on the seed-1 scenes (`python -m experiments.results minarea`,
+  docs/results/minarea_world_2h.json): with the shipped model it has the best KITTI BEV AP at 0.5
+  of 0, 1, 2, 3 and 4 m2 (48.7 against 46.0 keeping every mask; mask AP50 39.7 against 37.3 on
+  the folder's val half), and no kept mask that matches a vehicle is smaller (the smallest,
+  3.04 m2); 4 m2 gains mask AP but drops 12 of the 169 matched masks. ``0`` keeps every mask
+  (the paper's literal reading).
 * Footprint: the convex hull of the mask cells' corners (``footprint="hull"``) or the box's four
   corners (``footprint="box"``), metres, counter-clockwise.
 
@@ -61,6 +71,7 @@ from scipy import ndimage, sparse
 from torch import Tensor
 
 from cowin.decoder.heads import kept_mask_logits
+from cowin.errors import ConfigError
 from cowin.geometry import BevGrid, bev_corners, hulls_min_area_rects, lattice_hull
 from cowin.records import FrameRecord
 from cowin.structures import Predictions
@@ -84,6 +95,13 @@ class PostprocessConfig:
     footprint: Footprint = "hull"
     heading_margin: float = 0.05
     box_fit: BoxFit = "soft_moments"  # our reading (module docstring): chosen on seed-1 scenes
+    min_mask_area: float = 3.0  # m2; our reading (module docstring): chosen on seed-1 scenes
+
+    def __post_init__(self) -> None:
+        if not self.min_mask_area >= 0.0:
+            raise ConfigError(
+                f"postprocess.min_mask_area must be >= 0 m2, got {self.min_mask_area}"
+            )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -209,6 +227,13 @@ def mask_crops(
             mask = largest_component(mask, probs)
         crops.append(MaskCrop(row0, col0, mask, probs) if mask.any() else None)
     return crops
+
+
+def without_specks(crops: list[MaskCrop | None], min_cells: float) -> list[MaskCrop | None]:
+    """``crops`` with each mask of fewer than ``min_cells`` cells made ``None`` (dropped)."""
+    if min_cells <= 0:
+        return crops
+    return [c if c is not None and c.mask.sum() >= min_cells - 1e-9 else None for c in crops]
 
 
 def largest_component(
@@ -355,6 +380,7 @@ def _detections(
 ) -> Detections:
     """The detections among the ``kept`` queries, given the mask logits of those queries only."""
     crops = mask_crops(mask_logits, knobs.mask_threshold, knobs.components)
+    crops = without_specks(crops, knobs.min_mask_area / grid.cell_size**2)
     index = np.asarray([d for d, crop in enumerate(crops) if crop is not None], dtype=np.int64)
     found = [crops[d] for d in index]  # an empty mask has no footprint
     scores = class_scores[kept].float().cpu().numpy()[index]
