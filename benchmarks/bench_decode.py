@@ -13,7 +13,8 @@ detections: labels and masks equal, scores within 1e-5, boxes within 1e-9 (or, w
 rectangles have the least area, one of the same area, whose height may then differ: other points
 lie inside it), footprints with the same vertices. Both fit the box as the former pass did, the
 least rectangle of the hull (``postprocess.box_fit=hull``; the moment fit that is the default now
-is timed by neither). The machine line comes first.
+is timed by neither), and both keep every mask (``postprocess.min_mask_area=0``: the former pass
+had no smallest mask). The machine line comes first.
 
     python -m benchmarks.bench_decode [--threads 2] [--repeats 20] [--checkpoint PATH]
         [--json PATH]
@@ -173,8 +174,9 @@ def main() -> None:
     parser.add_argument("--checkpoint", default=str(SHIPPED))
     args = parser.parse_args()
     begin(args)
-    # the former pass's box fit (the module docstring)
-    model = cowin.load(args.checkpoint, precision="fp32", overrides=["postprocess.box_fit=hull"])
+    # the former pass's box fit, every mask kept (the module docstring)
+    former = ["postprocess.box_fit=hull", "postprocess.min_mask_area=0"]
+    model = cowin.load(args.checkpoint, precision="fp32", overrides=former)
     scan, name = load_scan()
     outputs = model.forward([scan])
     found = model.decode_sample(outputs, 0, scan)
