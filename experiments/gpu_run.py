@@ -21,6 +21,7 @@ budget is its smoke test (``tests/test_gpu_run.py``).
 
 import argparse
 import json
+import math
 import subprocess
 import sys
 import time
@@ -151,10 +152,11 @@ def write_summary(
         "commands": {name: " ".join(command[1:]) for name, command in commands.items()},
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
-    ap50 = metrics["metrics"].get("mask_ap50", float("nan"))
+    ap50 = metrics["metrics"].get("mask_ap50")  # None or NaN: no vehicle in the val scenes
+    shown = "n/a" if ap50 is None or math.isnan(ap50) else f"{ap50:.2f}"
     print(
         f"trained {trained['step']} steps in {trained['seconds'] / 60:.1f} min "
-        f"({trained['precision']}); val mask AP50 {ap50:.2f}; wrote {out / 'summary.json'}"
+        f"({trained['precision']}); val mask AP50 {shown}; wrote {out / 'summary.json'}"
     )
 
 
