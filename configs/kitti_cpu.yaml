@@ -12,6 +12,11 @@ model:
   decoder:
     num_queries: 64
 data:
+  # One loader worker casts the next batch while the training thread steps: the same batches and
+  # losses (tests/train/test_fit.py), and alone on the 2 cores 1 thread + 1 worker took 1.40x the
+  # steps per hour of 2 threads loading in the training process, while 2 threads + 1 worker lost
+  # (0.92x; 0.97x niced): python -m benchmarks.bench_loader, 2026-12-24, docs/benchmarks.md.
+  num_workers: 1
   synthetic:
     val_scenes: 50
 train:

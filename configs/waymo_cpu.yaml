@@ -9,6 +9,8 @@ model:
     x_range: [-35.2, 35.2]
     y_range: [-35.2, 35.2]
     z_range: [-2.0, 4.0]  # the vehicle frame: z = 0 near the ground (configs/waymo.yaml)
+data:
+  num_workers: 0  # 2 threads load in-process, as this row ran (configs/schedules/long.yaml says why)
 train:
   steps: 300
   warmup_steps: 30

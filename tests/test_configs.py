@@ -177,9 +177,15 @@ def row_and_twin(stem: str, twin: str):
     equal outside ``train``, which the caller compares."""
     row = load_experiment(CONFIGS / "results" / f"{stem}.yaml")
     base = load_experiment((CONFIGS / "results" / f"{twin}.yaml").resolve())
-    for section in ("model", "data", "targets", "augment", "loss", "postprocess"):
+    for section in ("model", "targets", "augment", "loss", "postprocess"):
         assert getattr(row, section) == getattr(base, section), (stem, section)
+    # the loader's workers are execution, as train.threads is: the same batches either way
+    assert _data_only(row.data) == _data_only(base.data), (stem, "data")
     return row, base
+
+
+def _data_only(data):
+    return replace(data, num_workers=0, worker_nice=0)
 
 
 def test_second_seed_rows_change_the_training_seed_only():

@@ -45,7 +45,9 @@ class TrainConfig:
 
     steps: int = 20_000  # optimiser steps (the schedule's length)
     batch_size: int = 2  # samples per step on each process
-    accumulate: int = 1  # gradient accumulation: micro-batches per optimiser step
+    # gradient accumulation: micro-batches per optimiser step; the study's batch_4 row (2 at
+    # kitti_cpu): +8.3 mask AP50 on seed 0 for twice the samples of the recipe (docs/results.md)
+    accumulate: int = 1
     lr: float = 1.0e-4
     weight_decay: float = 1.0e-4
     # encoder + backbone lr = lr * this. Mask2Former's 0.1 is for ImageNet-pretrained backbones;

@@ -8,23 +8,11 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
-SMALL = [  # configs/tiny.yaml on a 32 x 32 window of the synthetic world, few loss points
-    "model.grid.x_range=[0.0, 12.8]",
-    "model.grid.y_range=[-6.4, 6.4]",
-    "model.grid.cell_size=0.4",
-    "data.synthetic.train_scenes=4",
-    "train.batch_size=1",
-    "loss.num_points=128",
-    "loss.match_points=128",
-]
 
 
 @pytest.fixture
-def bench_train(monkeypatch):
-    monkeypatch.syspath_prepend(str(REPO))  # benchmarks is a package of the repository
-    from benchmarks import bench_train
-
-    return bench_train
+def bench_train(benchmark_module):
+    return benchmark_module("bench_train")
 
 
 def test_running_mean_and_the_curve_gap(bench_train) -> None:
@@ -37,11 +25,11 @@ def test_running_mean_and_the_curve_gap(bench_train) -> None:
     assert not far["holds"]
 
 
-def test_the_curve_comparison_runs_and_writes_both_curves(tmp_path: Path) -> None:
+def test_the_curve_comparison_runs_and_writes_both_curves(tmp_path: Path, small_training) -> None:
     out = tmp_path / "train.json"
     command = [sys.executable, "-m", "benchmarks.bench_train", "--configs", "--threads", "1",
                "--bf16", "on", "--curve-steps", "3", "--curve-config", "tiny", "--curve-pool", "2",
-               "--curve-set", *SMALL, "--json", str(out)]  # fmt: skip
+               "--curve-set", *small_training, "--json", str(out)]  # fmt: skip
     done = subprocess.run(command, cwd=REPO, capture_output=True, text=True, check=False)
     assert done.returncode == 0, done.stderr
     assert "tolerance 10 %" in done.stdout and done.stdout.startswith("CPU ")

@@ -108,3 +108,35 @@ def test_training_with_compile_matches_eager(tmp_path: Path, small_world: list[s
     assert list(a) == list(b)  # the compiled run's checkpoint has the plain names
     for name in a:
         torch.testing.assert_close(b[name], a[name], atol=1e-4, rtol=1e-3)
+
+
+def test_loader_workers_train_the_same_steps(tmp_path: Path, small_config) -> None:
+    """A niced loader worker casts the same batches in the same order: the same losses, the same
+    weights as loading in the training process (`benchmarks/bench_loader.py` counts on it)."""
+    inline = small_config("train.steps=3", "data.num_workers=0")
+    worker = small_config("train.steps=3", "data.num_workers=1", "data.worker_nice=5")
+    fit(inline, tmp_path / "inline", progress=False, stop_after=2)  # no final validation
+    fit(worker, tmp_path / "worker", progress=False, stop_after=2)
+    a, b = train_losses(tmp_path / "inline"), train_losses(tmp_path / "worker")
+    assert sorted(a) == sorted(b) == [1, 2]
+    for step in a:
+        assert a[step]["loss"] == b[step]["loss"], step
+    first = torch.load(tmp_path / "inline" / "last.pt", weights_only=True)["model"]
+    second = torch.load(tmp_path / "worker" / "last.pt", weights_only=True)["model"]
+    assert all(torch.equal(first[k], second[k]) for k in first)
+
+
+def test_worker_nice_out_of_range_is_refused(small_config) -> None:
+    from cowin.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"data.worker_nice must be 0-19, got 20"):
+        small_config("data.worker_nice=20")
+
+
+def test_a_loader_worker_lowers_its_own_priority() -> None:
+    code = (
+        "import os; from cowin.train.trainer import _lower_priority; before = os.nice(0); "
+        "_lower_priority(3, 0); print(os.nice(0) - before)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "3"

@@ -76,11 +76,16 @@ class DataConfig:
     val_split: str = "val"
     val_frames: int = 0  # periodic validation on the first N val frames (0: all)
     num_workers: int = 0  # DataLoader worker processes (0: load in the training process)
+    # added to each worker's niceness (0-19): a worker then casts the next batch on the cycles the
+    # training threads leave idle instead of taking the cores from them (benchmarks/bench_loader.py)
+    worker_nice: int = 0
     synthetic: SyntheticDataConfig = field(default_factory=SyntheticDataConfig)
 
     def __post_init__(self) -> None:
         if self.val_frames < 0 or self.num_workers < 0:
             raise ConfigError("data.val_frames and data.num_workers must be >= 0")
+        if not 0 <= self.worker_nice <= 19:
+            raise ConfigError(f"data.worker_nice must be 0-19, got {self.worker_nice}")
         if self.format not in (*NAMED_SPLITS, "auto"):  # splits named by ImageSets files
             for key in ("train_split", "val_split"):
                 if getattr(self, key) not in SPLITS:

@@ -58,10 +58,12 @@ class LossConfig:
     cost_class: float = 2.0
     cost_bce: float = 5.0
     cost_dice: float = 5.0
+    # Mask2Former's 112 x 112 points; the study's points_3136 row (a quarter in both, importance
+    # sampling kept): -4.7 mask AP50 on seed 0 at kitti_cpu (docs/results.md), so 12,544 stay
     num_points: int = 12_544  # mask points per (prediction, target) pair in the loss
     match_points: int = 12_544  # points shared by all predictions and targets for matching
     # importance sampling (Mask2Former); the study's cheap_loss row (3,136 uniform points, no
-    # oversampling): -7.2 mask AP50 on seed 0 (docs/results.md)
+    # oversampling): -7.2 mask AP50 on seed 0, 2.5 below points_3136 (docs/results.md)
     oversample: float = 3.0
     importance: float = 0.75
     # A loss on every decoder layer's prediction (Mask2Former); the convergence study's

@@ -19,7 +19,7 @@ LAST = "last.pt"
 BEST = "best.pt"
 # What a resume may change: the schedule's length (`--set train.steps=N` extends a run) and the
 # execution resources, which are not part of the experiment
-RESUMABLE_KEYS = ("train.steps", "train.threads", "data.num_workers")
+RESUMABLE_KEYS = ("train.steps", "train.threads", "data.num_workers", "data.worker_nice")
 
 
 def flatten(data: Any, prefix: str = "") -> dict[str, Any]:

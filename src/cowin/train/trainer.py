@@ -12,11 +12,13 @@ optimiser, schedule and step start afresh.
 
 import json
 import math
+import os
 import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -105,6 +107,7 @@ class BatchStream:
             collate_fn=collate,
             num_workers=self.cfg.data.num_workers,
             generator=_generator(self.cfg.train.seed + self.epoch),
+            worker_init_fn=partial(_lower_priority, self.cfg.data.worker_nice),
         )
         return iter(loader)
 
@@ -115,6 +118,12 @@ class BatchStream:
             self.epoch += 1
             self.batches = self._epoch_batches(0)
             return next(self.batches)
+
+
+def _lower_priority(nice: int, worker_id: int) -> None:
+    """A loader worker's start: ``nice`` more niceness (the same batches, cast on idle cycles)."""
+    if nice:
+        os.nice(nice)
 
 
 def _generator(seed: int) -> torch.Generator:
