@@ -76,8 +76,9 @@ class DataConfig:
     val_split: str = "val"
     val_frames: int = 0  # periodic validation on the first N val frames (0: all)
     num_workers: int = 0  # DataLoader worker processes (0: load in the training process)
-    # added to each worker's niceness (0-19): a worker then casts the next batch on the cycles the
-    # training threads leave idle instead of taking the cores from them (benchmarks/bench_loader.py)
+    # added to each worker's niceness (0-19), so that a worker yields the cores to the training
+    # threads; beside 2 threads on 2 cores it did not pay (0.97x the steps of no worker, where
+    # 1 thread + 1 worker took 1.40x: benchmarks/bench_loader.py, docs/benchmarks.md)
     worker_nice: int = 0
     synthetic: SyntheticDataConfig = field(default_factory=SyntheticDataConfig)
 
