@@ -232,6 +232,11 @@ def smallest_mask(result: dict) -> str:
         commands = result.get("commands") or [result.get("command", "")]
         found = re.findall(r"postprocess\.min_mask_area=([0-9.]+)", " ".join(commands))
         area = float(found[-1]) if found else 0.0
+    return area_label(area)
+
+
+def area_label(area: float) -> str:
+    """A smallest kept mask as the tables write it."""
     return "every mask" if area == 0 else f"{area:g} m2"
 
 
@@ -295,8 +300,7 @@ def minarea_table(folder: Path, name: str = "world_2h") -> list[str]:
                  (("bev", "0.7"), ("bev", "0.5"), ("3d", "0.7"))]  # fmt: skip
         masks = [_num(row["masks_train"]["mask_ap50"], 1), _num(row["masks_val"]["mask_ap50"], 1),
                  _num(row["masks_val"]["mask_ap"], 1)]  # fmt: skip
-        label = "every mask" if float(area) == 0 else f"{area} m2"
-        lines.append(f"| {label} | " + " | ".join(kitti + masks) + " |")
+        lines.append(f"| {area_label(float(area))} | " + " | ".join(kitti + masks) + " |")
     return lines
 
 

@@ -247,14 +247,15 @@ def waymo(name: str, checkpoint: Path, root: Path, work: Path, post: tuple[str, 
 
 # -------------------------------------------------------------------------------------- tune
 TUNE_SEED, TUNE_SCENES = 1, 60  # neither training (seed 0) nor validation draws these scenes
-# Every mask kept, as when these readings were chosen (the smallest-mask rule came later: `minarea`)
+# `tune`'s readings and `boxfit`'s fits were chosen keeping every mask: the smallest-mask rule
+# came later (`minarea`), so their comparisons still keep every mask
+EVERY_MASK = {"min_mask_area": 0.0}
 TUNE_VARIANTS = {
     "literal (class score, whole mask)": {"mask_score": False, "components": "all"},
     "mask score only": {"mask_score": True, "components": "all"},
     "largest piece only": {"mask_score": False, "components": "largest"},
     "ours (both)": {"mask_score": True, "components": "largest"},
 }
-TUNE_VARIANTS = {name: v | {"min_mask_area": 0.0} for name, v in TUNE_VARIANTS.items()}
 
 
 def tune_scenes(work: Path) -> tuple[Path, tuple[str, ...]]:
@@ -273,7 +274,7 @@ def tune(name: str, checkpoint: Path, work: Path) -> None:
     root, generate = tune_scenes(work)
     start, rows, commands = time.perf_counter(), {}, [line(*generate)]
     for variant, settings in TUNE_VARIANTS.items():
-        sets, rows[variant] = post_sets(settings), {}
+        sets, rows[variant] = post_sets(settings | EVERY_MASK), {}
         for split in ("train", "val"):
             args = ("evaluate", "checkpoint", "--checkpoint", str(checkpoint), "--data",
                     str(root), "--split", split, *sets, "--json")  # fmt: skip
@@ -300,8 +301,7 @@ def boxfit(name: str, checkpoint: Path, work: Path) -> None:
     root, generate = tune_scenes(work)
     start, fits, commands = time.perf_counter(), {}, [line(*generate)]
     for fit in BOX_FITS:
-        # every mask kept, as when the fit was chosen (the smallest-mask rule came later)
-        sets = post_sets(POSTPROCESS["ours"] | {"min_mask_area": 0.0, "box_fit": fit})
+        sets = post_sets(POSTPROCESS["ours"] | EVERY_MASK | {"box_fit": fit})
         fits[fit] = tune_kitti(checkpoint, root, work / f"boxfit-{name}-{fit}", sets)
         commands += fits[fit].pop("commands")
     write(
@@ -369,7 +369,7 @@ def mask_areas(checkpoint: Path) -> dict:
     from experiments import probe_metrics as pm
     from experiments.sim2real import Probe, synthetic_truth
 
-    probe = Probe(checkpoint, "cpu", ("postprocess.min_mask_area=0",))
+    probe = Probe(checkpoint, "cpu", post_sets(EVERY_MASK)[1::2])  # the KEY=VALUE of each --set
     cell = probe.predictor.cfg.model.grid.cell_size
     found: dict[str, list[float]] = {"matched": [], "unmatched": []}
     for scene in range(TUNE_SCENES):
