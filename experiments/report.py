@@ -65,6 +65,11 @@ MODELS = (
         "configs/results/cowin_world_2h_cpu.yaml",
     ),
     (
+        "world_2h_lr2e-3",
+        "Co-Win (full), new world, 7,200 steps, lr 2e-3, 1 thread + 1 loader worker",
+        "configs/results/cowin_world_2h_lr2e-3_cpu.yaml",
+    ),
+    (
         "long_newval",
         "Co-Win (full), 5,400 steps on the old world, scored on the new",
         "configs/results/cowin_long_cpu.yaml",
@@ -104,7 +109,7 @@ def _machine(info: dict) -> str:
 ALL = tuple(name for name, _, _ in MODELS)
 SHIPPED = "world_2h"  # the row whose weights are checkpoints/cowin_synthetic.pt (its model card)
 # Rows trained or scored on the new synthetic world (issue 26); every other row is the old world's.
-NEW_WORLD = ("world", "baseline_world", "world_2h", "long_newval")
+NEW_WORLD = ("world", "baseline_world", "world_2h", "world_2h_lr2e-3", "long_newval")
 
 
 # The post-processing of every row, spelled out because a checkpoint carries the postprocess
@@ -633,7 +638,7 @@ def schedule_table(folder: Path, models: tuple[str, ...] = SCHEDULES) -> list[st
 SUMMARY_ROWS = (
     "baseline", "baseline_seed1", "afn", "spcn", "ggit", "cowin", "cowin_seed1",
     "masked_attention", "no_cpe", "sim2real", "long", "long_seed1", "baseline_long",
-    "long_newval", "world", "baseline_world", "world_2h",
+    "long_newval", "world", "baseline_world", "world_2h", "world_2h_lr2e-3",
 )  # fmt: skip
 
 
@@ -663,7 +668,7 @@ def summary_table(folder: Path, models: tuple[str, ...] = SUMMARY_ROWS) -> list[
 
 
 WORLD_PAIR = ("world", "baseline_world")  # Co-Win and the baseline, one recipe, the new world
-WORLD_ROWS = (*WORLD_PAIR, "world_2h")  # ... and issue 27's 2-hour row
+WORLD_ROWS = (*WORLD_PAIR, "world_2h", "world_2h_lr2e-3")  # ... and issue 27's 2-hour rows
 
 
 def margin_table(folder: Path, first: str, second: str) -> list[str]:
@@ -720,8 +725,13 @@ WORLD_PROBES = (
     ("2-hour row, moment boxes, every mask", "world_2h_every_mask"),
     ("2-hour row, moment boxes, masks >= 3 m2", "world_2h"),
 )
-# the results page adds the baseline trained on the new world (the model card: the shipped only)
-PAGE_WORLD_PROBES = (*WORLD_PROBES, ("the baseline, new world", "baseline_world"))
+# the results page adds the second 2-hour row (lr 2e-3, not shipped) and the baseline trained on
+# the new world (the model card: the shipped weights and those before them only)
+PAGE_WORLD_PROBES = (
+    *WORLD_PROBES,
+    ("2-hour row, lr 2e-3, masks >= 3 m2", "world_2h_lr2e-3"),
+    ("the baseline, new world", "baseline_world"),
+)
 
 
 def _probe_value(result: dict | None, probe: str, key: str) -> float | None:
@@ -815,7 +825,7 @@ CURVE_PANELS = (
     # the same recipe on the two worlds: each validated on its own world's val scenes
     (
         "the old world and the new (each on its own val)",
-        ("long", "baseline_long", "world", "baseline_world", "world_2h"),
+        ("long", "baseline_long", "world", "baseline_world", "world_2h", "world_2h_lr2e-3"),
     ),
 )
 CURVE_STYLE = {  # name: (legend label, colour, line style)
@@ -837,6 +847,7 @@ CURVE_STYLE = {  # name: (legend label, colour, line style)
     "world": ("Co-Win, 5,400 steps, new world", "crimson", "-"),
     "baseline_world": ("baseline, 5,400 steps, new world", "darkorange", "-"),
     "world_2h": ("Co-Win, 8,000 steps, lr 1e-3, new world", "magenta", "-"),
+    "world_2h_lr2e-3": ("Co-Win, 7,200 steps, lr 2e-3, new world", "purple", "-"),
 }
 LOSS_WINDOW = 5  # log points (every 50 steps) in the loss's moving mean: 250 steps
 CURVES_NOTE = (

@@ -212,23 +212,27 @@ def test_schedule_rows_change_the_schedule_length_only():
     assert len(long_steps) == 1  # the long rows share one schedule, so they compare
 
 
-# a row of issue 27's item 4: its twin with the convergence study's winning change and a longer
-# schedule, and nothing else
-RECIPE_ROWS = {"cowin_world_2h_cpu": "../kitti_cpu"}
+# the rows of issue 27's item 4: a twin with one of the convergence study's winning learning
+# rates and a longer schedule, and nothing else
+RECIPE_ROWS = {
+    "cowin_world_2h_cpu": ("../kitti_cpu", "lr_1e-3"),
+    "cowin_world_2h_lr2e-3_cpu": ("../kitti_cpu", "lr_2e-3"),
+}
 
 
 def test_recipe_rows_take_the_study_learning_rate_and_a_schedule_only(monkeypatch) -> None:
-    """Issue 27 item 4: the 2-hour row is the recipe with the study's lr 1e-3 row (won on both
-    seeds) and more steps; the warmup, decay, batch and seed stay the recipe's."""
+    """Issue 27 item 4: a 2-hour row is the recipe with a study lr row that won on both seeds
+    (1e-3, 2e-3) and more steps; the warmup, decay, batch and seed stay the recipe's."""
     # experiments is the repository's package, not installed
     monkeypatch.syspath_prepend(str(CONFIGS.parent))
     from experiments.study import ROWS
 
-    lr_row, _ = ROWS["lr_1e-3"]
     cadence = ("steps", "threads", "val_every", "checkpoint_every")
-    for stem, twin in RECIPE_ROWS.items():
+    for stem, (twin, study_row) in RECIPE_ROWS.items():
         row, base = row_and_twin(stem, twin)
-        studied = load_experiment((CONFIGS / "results" / f"{twin}.yaml").resolve(), lr_row)
+        studied = load_experiment(
+            (CONFIGS / "results" / f"{twin}.yaml").resolve(), ROWS[study_row][0]
+        )
         assert row.train.lr == studied.train.lr != base.train.lr, stem
         assert row.train.steps > base.train.steps, stem
         same = {name: getattr(base.train, name) for name in (*cadence, "lr")}

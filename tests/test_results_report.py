@@ -393,8 +393,8 @@ def test_study_table_and_verdicts_compare_each_row_with_the_recipe_on_its_seed(r
 
 
 def test_the_page_adds_the_baseline_column_to_the_world_targets(report, tmp_path: Path) -> None:
-    """The results page scores the new world's baseline on issue 26's probes too; the model card
-    keeps the shipped checkpoint's columns only."""
+    """The results page scores the second 2-hour row and the new world's baseline on issue 26's
+    probes too; the model card keeps the shipped checkpoint's columns only."""
     probes = {"genuine_kitti": {"false_positives_per_scan": 1.25}}
     (tmp_path / "sim2real_probes_baseline_world.json").write_text(json.dumps({"probes": probes}))
     (tmp_path / f"val_{report.SHIPPED}.json").write_text(json.dumps(_val(20.0, 1.0, 0.4)))
@@ -405,7 +405,9 @@ def test_the_page_adds_the_baseline_column_to_the_world_targets(report, tmp_path
         "| 2-hour row, hull boxes, every mask | verdict | 2-hour row, moment boxes, every mask "
         "| verdict | 2-hour row, moment boxes, masks >= 3 m2 | verdict |"
     )
-    assert f"{header} the baseline, new world | verdict |" in page.read_text()
+    second = " 2-hour row, lr 2e-3, masks >= 3 m2 | verdict |"
+    assert f"{header}{second} the baseline, new world | verdict |" in page.read_text()
     assert "| 1.25 | met |" in page.read_text()  # at most 2 false positives a frame
     card = (tmp_path / "model-card.md").read_text()
-    assert "the baseline, new world" not in card and "1.25" not in card
+    assert f"{header}\n" in card
+    assert "the baseline, new world" not in card and "1.25" not in card and "lr 2e-3" not in card

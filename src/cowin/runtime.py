@@ -11,7 +11,10 @@ multiplies it natively (a CUDA GPU that supports it, a CPU with AMX or AVX512_BF
 elsewhere, where emulated bf16 is many times slower.
 
 **Threads.** One process gets the cores it may use, shared evenly by the processes on the machine
-(`default_threads`); an oversubscribed CPU run is many times slower.
+(`default_threads`); an oversubscribed CPU run is many times slower. `use_threads` sets torch's
+count and numpy's BLAS pool (OpenBLAS starts one thread a core, whatever torch was told) through
+``threadpoolctl``: a loader worker's numpy products on 2 threads beside a 1-thread training process
+took 1.3 of the 2 cores.
 
 **Compile.** ``--compile PARTS`` on ``cowin train``, ``cowin predict`` and the benchmarks compiles
 the named parts with inductor (`compile_parts`); on CPU inductor needs a C++ compiler. Eager stays
@@ -42,6 +45,7 @@ from collections.abc import Sequence
 from typing import Literal, get_args
 
 import torch
+from threadpoolctl import threadpool_limits
 from torch import nn
 
 from cowin import machine
@@ -133,6 +137,12 @@ def default_threads(local_processes: int = 1) -> int:
     except AttributeError:  # not on Linux
         cores = os.cpu_count() or 1
     return max(1, cores // max(1, local_processes))
+
+
+def use_threads(threads: int) -> None:
+    """Torch's intra-op threads and numpy's BLAS threads, both ``threads``, for this process."""
+    torch.set_num_threads(threads)
+    threadpool_limits(limits=threads, user_api="blas")  # a process-wide setting, kept
 
 
 # -- torch.compile ---------------------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """The trainer end to end on the tiny config and the streamed synthetic world."""
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -133,10 +134,17 @@ def test_worker_nice_out_of_range_is_refused(small_config) -> None:
         small_config("data.worker_nice=20")
 
 
-def test_a_loader_worker_lowers_its_own_priority() -> None:
+def test_a_loader_worker_lowers_its_own_priority_and_takes_one_blas_thread() -> None:
     code = (
-        "import os; from cowin.train.trainer import _lower_priority; before = os.nice(0); "
-        "_lower_priority(3, 0); print(os.nice(0) - before)"
+        "import os; from threadpoolctl import threadpool_info; "
+        "from cowin.train.trainer import _start_worker; before = os.nice(0); "
+        "_start_worker(3, 0); print(os.nice(0) - before); "
+        "print(sorted({p['num_threads'] for p in threadpool_info() if p['user_api'] == 'blas'}))"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.strip() == "3"
+    # numpy's OpenBLAS starts a thread a core: 2 threads in a worker beside the training thread
+    # took 1.3 of the 2 cores
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2"}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env
+    )
+    assert out.stdout.split("\n")[:2] == ["3", "[1]"]

@@ -43,6 +43,7 @@ from cowin.runtime import (
     resolve_device,
     resolve_precision,
     run_line,
+    use_threads,
 )
 from cowin.train.distributed import (
     World,
@@ -107,7 +108,7 @@ class BatchStream:
             collate_fn=collate,
             num_workers=self.cfg.data.num_workers,
             generator=_generator(self.cfg.train.seed + self.epoch),
-            worker_init_fn=partial(_lower_priority, self.cfg.data.worker_nice),
+            worker_init_fn=partial(_start_worker, self.cfg.data.worker_nice),
         )
         return iter(loader)
 
@@ -120,8 +121,10 @@ class BatchStream:
             return next(self.batches)
 
 
-def _lower_priority(nice: int, worker_id: int) -> None:
-    """A loader worker's start: ``nice`` more niceness (the same batches, cast on idle cycles)."""
+def _start_worker(nice: int, worker_id: int) -> None:
+    """A loader worker's start: one thread for numpy's BLAS too (torch's loader sets torch's),
+    and ``nice`` more niceness (the same batches, cast on idle cycles)."""
+    use_threads(1)
     if nice:
         os.nice(nice)
 
@@ -159,7 +162,7 @@ class Trainer:
     ):
         self.cfg, self.run_dir, self.world, self.device = cfg, run_dir, world, device
         self.precision = resolve_precision(cfg.train.precision, device)
-        torch.set_num_threads(cfg.train.threads or default_threads(world.local_size))
+        use_threads(cfg.train.threads or default_threads(world.local_size))
         torch.manual_seed(cfg.train.seed)  # the same initial weights on every rank
         self.grid = bev_grid(cfg.model)
         self.model = build_model(cfg.model)
