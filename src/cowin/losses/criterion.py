@@ -52,6 +52,8 @@ class LossConfig:
     """Weights of the matching cost and of the loss (Mask2Former / MaskBEV defaults)."""
 
     class_weight: float = 2.0
+    # the study's mask_weight_2 row (2 for the mask terms of loss and cost): +1.4 mask AP50 on
+    # seed 0 at kitti_cpu, one seed and inside the seed spread, so Mask2Former's 5 stay
     bce_weight: float = 5.0
     dice_weight: float = 5.0
     no_object_weight: float = 0.1  # CE weight of the "no object" class
